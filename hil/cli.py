@@ -12,6 +12,7 @@ import math
 import sys
 import threading
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from hil.bus import (
     ACCEPTED_FORMS,
@@ -42,6 +43,10 @@ python-can's udp_multicast interface is not supported; across processes use remo
 Servers bind to 127.0.0.1 unless --allow-external is given (they have no authentication).
 
 Examples:
+  {PROG} demo                                   # seed 003's platform, lockstep, report in epos-hil-report/
+  {PROG} demo delta --out report-delta
+  {PROG} emulate --scenario rehab3 --bus remote:ws://127.0.0.1:54701/ --serve-remote
+  {PROG} host --scenario rehab3 --bus remote:ws://127.0.0.1:54701/
   {PROG} emulate --nodes 1,2,3 --bus socketcan:vcan0
   {PROG} emulate --nodes 1-3 --bus remote:ws://127.0.0.1:54701/ --serve-remote
   {PROG} remote-server --port 54701
@@ -190,7 +195,18 @@ def _build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     emulate.add_argument(
-        "--nodes", required=True, type=_nodes_arg, metavar="LIST", help="node IDs 1..127, e.g. 1,2,3 or 1-3"
+        "--nodes", type=_nodes_arg, metavar="LIST", help="node IDs 1..127, e.g. 1,2,3 or 1-3 (free shafts; "
+        "or give --scenario)"
+    )
+    emulate.add_argument(
+        "--scenario", metavar="S", help="serve a scenario's machine: its drives coupled to the robot plant "
+        "(a shipped name, see 'demo --list', or a .toml file); the mechanism is held until every drive is enabled"
+    )
+    emulate.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key (repeatable)")
+    emulate.add_argument(
+        "--time-mode", choices=("realtime", "sync"), default="realtime",
+        help="realtime: paced to the wall clock (default); sync: each SYNC from the host advances one "
+        "communication cycle (the scenario's host.period_us), deterministic whatever the load",
     )
     emulate.add_argument("--bus", required=True, type=_bus_arg, metavar="SPEC", help="the bus (see above)")
     emulate.add_argument(
@@ -243,38 +259,64 @@ def _build_parser() -> argparse.ArgumentParser:
 
     demo = commands.add_parser(
         "demo",
-        help="run seed 003's test program (500 mA on nodes 1 and 2) on three emulated drives, in-process",
-        description="Seed 003's test program in lockstep (simulated time, as fast as possible, no CAN\n"
-        "hardware): three emulated drives (nodes 1, 2, 3) and a python canopen host in one process.\n"
-        "The host configures nodes 1 and 2 over SDO (current-loop gains 644/2236, current mode -3,\n"
-        "heartbeat 100 ms), starts and enables them, imposes 500 mA (0x2030) in 100 ms iterations,\n"
-        "reading current, velocity and position each time, then disables them.\n\n"
-        "With a free shaft (the default), 500 mA accelerate the 157 g cm^2 of rotor and gear until\n"
-        "the back-EMF reaches the 24 V supply (after about 0.85 s): the power stage is then at its\n"
-        "voltage limit and the current falls. That is expected.",
+        help="run a seed system end to end in one process (lockstep) and write a report folder",
+        description="Run a scenario end to end in lockstep (simulated time, as fast as possible, no CAN\n"
+        "hardware): the emulated EPOS2s coupled to the robot plant, the simulated 1 Mbit/s CAN medium and\n"
+        "the python canopen host running the seed's control law over PDOs, all in one process. Writes a\n"
+        "report folder (PNG plots, time series as CSV and npz, the CAN trace as .log and .asc, summary)\n"
+        "and prints a summary; the exit status is 1 if a check of the scenario fails.\n\n"
+        "Scenarios (default rehab3): " + ", ".join(_scenario_names()) + ", or a .toml file.\n"
+        "'test-program' runs seed 003's test program instead (500 mA on nodes 1 and 2, free shafts; its\n"
+        "options are --seconds, --load-torque, --trace).",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    demo.add_argument("scenario", nargs="?", default="rehab3", metavar="SCENARIO", help="shipped name or .toml file (default rehab3)")
+    demo.add_argument("--out", metavar="DIR", help="report folder (default epos-hil-report/SCENARIO)")
+    demo.add_argument("--duration", type=_duration_arg, metavar="S", help="simulated seconds to run (default: the scenario's)")
+    demo.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key, TOML value (repeatable), e.g. host.gains.scale=2")
+    demo.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    demo.add_argument("--list", action="store_true", help="list the shipped scenarios and exit")
+    demo.add_argument("--quiet", action="store_true", help="no progress bar; print only the summary")
     demo.add_argument(
         "--seconds",
         type=_duration_arg,
         default=2.0,
         metavar="S",
-        help="how long the 500 mA are imposed, a whole number of 100 ms iterations (default %(default)s)",
+        help="test-program: how long the 500 mA are imposed, whole 100 ms iterations (default %(default)s)",
     )
     demo.add_argument(
         "--load-torque",
         type=float,
         default=0.0,
         metavar="NM",
-        help="constant load torque on each motor shaft, N m, opposing positive motion (default 0: free shaft)",
+        help="test-program: constant load torque on each motor shaft, N m (default 0: free shaft)",
     )
     demo.add_argument(
         "--trace",
         metavar="FILE",
-        help="write the CAN trace, stamped in simulated time; the suffix picks python-can's writer "
-        "(.log candump, .asc, .csv, .blf, .trc)",
+        help="test-program: write the CAN trace (.log candump, .asc, .csv, .blf, .trc)",
     )
-    demo.add_argument("--quiet", action="store_true", help="print only the summary line")
+
+    host = commands.add_parser(
+        "host",
+        help="run a scenario's host controller alone on a bus (the program for real EPOS2s)",
+        description="Run the host side of a scenario on a CAN bus: configure the drives over SDO, then the\n"
+        "seed's control law in the 1 kHz SYNC cycle over PDOs, exactly as against real EPOS2s.\n"
+        "On a bus that is not simulated (anything but virtual, remote to 127.0.0.1, vcan*) it refuses\n"
+        "to start without --allow-real-bus; the scenario's host.limits are always enforced.\n\n"
+        "Bus specs:\n" + _BUS_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    host.add_argument("--scenario", required=True, metavar="S", help="shipped name or .toml file")
+    host.add_argument("--bus", required=True, type=_bus_arg, metavar="SPEC", help="the bus (see above)")
+    host.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key (repeatable)")
+    host.add_argument("--duration", type=_duration_arg, metavar="S", help="seconds of cyclic control (default: the scenario's)")
+    host.add_argument("--time-mode", choices=("realtime", "sync"), default="realtime",
+                      help="realtime: wall-clock SYNC period (default); sync: the emulator is SYNC-stepped "
+                      "(epos-hil emulate --time-mode sync), the host does not wait between cycles")
+    host.add_argument("--out", metavar="DIR", help="write host-summary.json/.txt and host-timeseries.npz there")
+    host.add_argument("--allow-real-bus", action="store_true", help="allow motion commands on a real CAN interface")
+    host.add_argument("--quiet", action="store_true", help="no progress bar")
 
     server = commands.add_parser(
         "remote-server",
@@ -305,22 +347,45 @@ def _start_server(host: str, port: int, channel: str, allow_external: bool) -> R
         raise _UsageError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
 
 
+def _load(name: str, overrides: Sequence[str]) -> Any:
+    from .scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(name, overrides)
+    except ScenarioError as exc:
+        raise _UsageError(str(exc)) from None
+
+
 def _emulate(args: argparse.Namespace) -> int:
     spec: BusSpec = args.bus
-    nodes: list[int] = args.nodes
+    scenario = None
+    if args.scenario is not None:
+        if args.nodes is not None:
+            raise _UsageError("give --nodes or --scenario, not both (the scenario names its nodes)")
+        scenario = _load(args.scenario, args.set)
+        nodes: list[int] = list(scenario.drives.nodes)
+    elif args.nodes is None:
+        raise _UsageError("give --nodes LIST (free shafts) or --scenario S (a machine)")
+    else:
+        if args.set:
+            raise _UsageError("--set needs --scenario")
+        if args.time_mode != "realtime":
+            raise _UsageError("--time-mode sync needs --scenario (its host.period_us is the cycle)")
+        nodes = args.nodes
     if args.serve_remote and spec.kind != "remote":
         raise _UsageError("--serve-remote needs --bus remote:ws://HOST:PORT/")
     if args.allow_external and not args.serve_remote:
         raise _UsageError("--allow-external only applies with --serve-remote")
-    try:
-        drives = make_drives(
-            nodes,
-            storage_path=args.storage,
-            supply_voltage_v=args.supply_voltage,
-            load_torque_nm=args.load_torque,
-        )
-    except ValueError as exc:
-        raise _UsageError(f"cannot build the drives: {exc}") from None
+    if scenario is None:
+        try:
+            drives = make_drives(
+                nodes,
+                storage_path=args.storage,
+                supply_voltage_v=args.supply_voltage,
+                load_torque_nm=args.load_torque,
+            )
+        except ValueError as exc:
+            raise _UsageError(f"cannot build the drives: {exc}") from None
 
     server: RemoteServerThread | None = None
     if args.serve_remote:
@@ -338,8 +403,18 @@ def _emulate(args: argparse.Namespace) -> int:
             raise _UsageError(f"cannot open bus {attach}: {exc}") from None
         try:
             node_text = ",".join(str(n) for n in nodes)
-            print(f"{PROG}: emulating node(s) {node_text} on {where}; Ctrl-C to stop", flush=True)
-            stats = run_realtime(bus, drives, duration_s=args.duration)
+            what = f"scenario {scenario.name} ({args.time_mode})" if scenario is not None else "free shafts"
+            print(f"{PROG}: emulating node(s) {node_text} on {where}, {what}; Ctrl-C to stop", flush=True)
+            if scenario is not None:
+                from .scenario.commands import emulate as emulate_scenario
+
+                stats = emulate_scenario(scenario, bus, time_mode=args.time_mode, duration_s=args.duration)
+                if args.time_mode == "sync":
+                    print(f"{PROG}: stopped after {stats.get('syncs', 0)} SYNC cycles at sim time "
+                          f"{stats.get('now_us', 0) * 1e-6:.6f} s", flush=True)
+                    return 0
+            else:
+                stats = run_realtime(bus, drives, duration_s=args.duration)
         finally:
             bus.shutdown()
     finally:
@@ -372,7 +447,62 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scenario_names() -> list[str]:
+    from .scenario import list_scenarios
+
+    return list_scenarios()
+
+
 def _demo(args: argparse.Namespace) -> int:
+    if args.list:
+        from .scenario import load_scenario
+
+        for name in _scenario_names():
+            print(f"{name:18} {load_scenario(name).title}")
+        print(f"{'test-program':18} seed 003's test program: 500 mA on nodes 1 and 2, free shafts")
+        return 0
+    if args.scenario == "test-program":
+        return _test_program(args)
+    if args.trace is not None or args.load_torque != 0.0 or args.seconds != 2.0:
+        raise _UsageError("--seconds, --load-torque and --trace belong to 'demo test-program'; a scenario writes "
+                          "its trace into the report folder")  # fmt: skip
+    scenario = _load(args.scenario, args.set)
+    from pathlib import Path
+
+    from .scenario.commands import demo
+
+    out = Path(args.out) if args.out is not None else Path("epos-hil-report") / scenario.name
+    if out.exists() and not out.is_dir():
+        raise _UsageError(f"--out {out} exists and is not a folder")
+    try:
+        result, _ = demo(scenario, out, duration_s=args.duration, plots=not args.no_plots, quiet=args.quiet)
+    except OSError as exc:
+        raise _UsageError(f"cannot write the report to {out}: {exc.strerror or exc}") from None
+    return 0 if result.passed else 1
+
+
+def _host(args: argparse.Namespace) -> int:
+    scenario = _load(args.scenario, args.set)
+    from .host.safety import LimitExceeded, MotionNotAllowed
+    from .scenario.commands import ProgressBar, host
+
+    bar = None if args.quiet else ProgressBar(scenario.name, period_s=scenario.host.period_us * 1e-6)
+    try:
+        summary = host(
+            scenario, args.bus, allow_real_bus=args.allow_real_bus, time_mode=args.time_mode,
+            duration_s=args.duration, out_dir=args.out, progress=bar,
+        )  # fmt: skip
+    except MotionNotAllowed as exc:
+        raise _UsageError(str(exc)) from None
+    except LimitExceeded as exc:
+        print(f"{PROG}: stopped: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        raise _UsageError(f"cannot use bus {args.bus}: {exc.strerror or exc}") from None
+    return 0 if not summary.get("error") else 1
+
+
+def _test_program(args: argparse.Namespace) -> int:
     from .demo import check_trace_suffix, iterations_for, run_demo, summary_line
 
     try:
@@ -440,6 +570,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _emulate(args)
         if args.command == "demo":
             return _demo(args)
+        if args.command == "host":
+            return _host(args)
         if args.command == "reproduce":
             return _reproduce(args)
         return _remote_server(args)

@@ -38,6 +38,7 @@ wall-clock threads.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -479,6 +480,14 @@ class CyclicController:
         self._rx_numbers = sorted({self._rx_current} | ({self._rx_control} - {None}))  # type: ignore[operator]
         # Reception counters of the TxPDOs (filled by canopen's PDO callbacks, on its receive thread on a bus).
         self._condition = threading.Condition()
+        # The loop waits, each SYNC, for the synchronous TxPDOs only; an event-driven one (a statusword sent on
+        # change, say) keeps its last value between frames.
+        self._tx_sync_numbers = [
+            number for number in self._tx_numbers
+            if (pdo := layout.tx_pdo(number)) is not None and 1 <= pdo.transmission_type <= 240
+        ]  # fmt: skip
+        if not self._tx_sync_numbers:
+            raise ValueError(f"layout {layout.name!r} has no synchronous TxPDO for the loop to wait for")
         self._received = np.zeros((n, max(self._tx_numbers) + 1), dtype=np.int64)
         self._subscribed = False
         lockstep = callable(getattr(network, "run_for", None)) and hasattr(network, "now_us")
@@ -600,7 +609,7 @@ class CyclicController:
         with self._condition:
             before = self._received.copy()
         self.network.sync.transmit()
-        expected = [(j, number) for j in range(self.n_joints) for number in self._tx_numbers]
+        expected = [(j, number) for j in range(self.n_joints) for number in self._tx_sync_numbers]
 
         def arrived() -> bool:
             return all(self._received[j, number] > before[j, number] for j, number in expected)
@@ -643,11 +652,12 @@ class CyclicController:
         # 4. Currents.
         tau_m, current_a = currents_for_torques(self.coupling, tau, qd, self.torque_constants_nm_a)
         setpoint, clipped = setpoints_ma(current_a, self.current_limits_ma)
-        # 5. RxPDOs: applied at the next SYNC.
-        for node, ma in zip(self.nodes, setpoint):
-            self._preload(node, int(ma))
-            for number in self._rx_numbers:
-                node.rpdo[number].transmit()
+        # 5. RxPDOs: applied at the next SYNC; queued together, as a CAN controller takes them.
+        with self._batch():
+            for node, ma in zip(self.nodes, setpoint):
+                self._preload(node, int(ma))
+                for number in self._rx_numbers:
+                    node.rpdo[number].transmit()
         self.cycle = k + 1
         return CycleSample(
             k=k, t_s=t_s, bus_time_s=bus_time_s, statusword=statusword, position_qc=position_qc,
@@ -677,8 +687,8 @@ class CyclicController:
         Returns
         -------
         ControllerRecord
-            Also kept as :attr:`record`. If a cycle raises (a drive left Operation Enabled, the law met a
-            singularity, the bus failed), every drive is sent 0 mA with a SYNC, :attr:`record` holds the
+            Also kept as :attr:`record`. If a cycle or ``progress`` raises (a drive left Operation Enabled, the
+            law met a singularity, the bus failed, Ctrl-C), every drive is sent 0 mA with a SYNC, :attr:`record` holds the
             cycles before it, and the error propagates.
         """
         if (duration_s is None) == (cycles is None):
@@ -693,15 +703,24 @@ class CyclicController:
         for row in range(total):
             try:
                 sample = self.step()
-            except Exception:
+            except BaseException:  # Ctrl-C included: the drives must not keep the last set value
                 self.record = record.truncated(row)
                 self._safe_stop()
                 raise
             record.put(row, sample)
             if progress is not None:
-                progress(row + 1, total)
+                try:
+                    progress(row + 1, total)
+                except BaseException:  # the caller's check (a limit, Ctrl-C) stops the run after this cycle
+                    self.record = record.truncated(row + 1)
+                    self._safe_stop()
+                    raise
         self.record = record
         return record
+
+    def _batch(self) -> Any:
+        deferred = getattr(self.network, "deferred", None)
+        return deferred() if callable(deferred) else contextlib.nullcontext()
 
     def _safe_stop(self) -> None:
         """Best effort after a failed cycle: 0 mA to every drive, applied by one SYNC."""

@@ -29,7 +29,8 @@ let simulated time pass between commands. Do not start canopen's periodic servic
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+from collections.abc import Callable, Iterator
 
 import canopen
 
@@ -100,6 +101,7 @@ class LockstepNetwork(canopen.Network):
         self.received: list[CanFrame] = []
         self.taps: list[Callable[[CanFrame], None]] = []
         self._timed = scheduler.medium is not None
+        self._deferred: list[CanFrame] | None = None
         scheduler.sink = self._deliver
         if self._timed:
             scheduler.monitor = self._on_bus
@@ -113,6 +115,13 @@ class LockstepNetwork(canopen.Network):
         """Put a frame on the bus and run the simulation until the drives have answered."""
         frame = CanFrame(int(can_id), bytes(data), rtr=bool(remote), timestamp_us=self.scheduler.now_us)
         self.sent.append(frame)
+        if self._deferred is not None:
+            if not self._timed:
+                for tap in self.taps:
+                    tap(frame)
+            self.scheduler.inject(frame)
+            self._deferred.append(frame)
+            return
         if not self._timed:
             for tap in self.taps:
                 tap(frame)
@@ -121,6 +130,30 @@ class LockstepNetwork(canopen.Network):
             return
         self.scheduler.inject(frame)
         self._settle(frame)
+
+    @contextlib.contextmanager
+    def deferred(self) -> Iterator[None]:
+        """Queue the frames sent in the block at the current instant, then run once for all of them.
+
+        A host that writes several RxPDOs in a row hands them to its CAN controller together; sent one by one
+        here, each would wait for the previous to cross the bus. Inside the block a send only queues the frame
+        (at ``now_us``, in order); on leaving it the simulation runs as after one send of the last frame: until
+        the bus has settled (timed medium) and at least ``response_time_us``.
+        """
+        if self._deferred is not None:
+            yield  # already deferring: the outer block runs the simulation
+            return
+        self._deferred = []
+        try:
+            yield
+        finally:
+            frames, self._deferred = self._deferred, None
+        if not frames:
+            return
+        if self._timed:
+            self._settle(frames[-1])
+        else:
+            self.scheduler.run_for(self.response_time_us)
 
     def _settle(self, frame: CanFrame) -> None:
         scheduler = self.scheduler

@@ -233,16 +233,16 @@ def test_bad_arguments_are_refused_before_the_run(tmp_path: Path, kwargs: dict, 
 
 
 def test_cli_usage_errors_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["demo", "--seconds", "0.35"]) == 2
-    assert main(["demo", "--trace", str(tmp_path / "x.unknown")]) == 2
-    assert main(["demo", "--load-torque", "inf"]) == 2
+    assert main(["demo", "test-program", "--seconds", "0.35"]) == 2
+    assert main(["demo", "test-program", "--trace", str(tmp_path / "x.unknown")]) == 2
+    assert main(["demo", "test-program", "--load-torque", "inf"]) == 2
     err = capsys.readouterr().err
     assert err.count("epos-hil: error:") == 3
     assert not list(tmp_path.iterdir())
 
 
 def test_cli_quiet_prints_only_the_summary(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["demo", "--seconds", "0.1", "--quiet"]) == 0
+    assert main(["demo", "test-program", "--seconds", "0.1", "--quiet"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert len(out) == 1 and out[0].startswith("summary: ")
 
@@ -256,7 +256,7 @@ def cli_trace(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     trace = folder / "demo.log"
     env = dict(os.environ, PYTHONPATH=str(REPO_ROOT))
     done = subprocess.run(
-        [sys.executable, "-m", "hil.cli", "demo", "--seconds", "0.5", "--trace", str(trace)],
+        [sys.executable, "-m", "hil.cli", "demo", "test-program", "--seconds", "0.5", "--trace", str(trace)],
         cwd=folder,
         env=env,
         capture_output=True,

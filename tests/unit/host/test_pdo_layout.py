@@ -6,6 +6,7 @@ import canopen
 import pytest
 
 from hil.host.epos2 import (
+    CURRENT_MODE_COMPACT,
     CURRENT_MODE_SYNC,
     POSITION_MODE_SYNC,
     STANDARD_LAYOUTS,
@@ -101,7 +102,22 @@ def test_other_standard_layouts_read_back(node: canopen.RemoteNode, layout: PdoL
         (0x1600, 2): set_point,
         (0x1400, 2): 1,
     }
-    assert set(STANDARD_LAYOUTS) == {"current-mode-sync", "velocity-mode-sync", "position-mode-sync"}
+    assert set(STANDARD_LAYOUTS) == {"current-mode-sync", "current-mode-compact", "velocity-mode-sync", "position-mode-sync"}
+
+
+def test_compact_current_layout_reads_back(node: canopen.RemoteNode) -> None:
+    # One synchronous frame each way per drive: RxPDO1 = controlword + 0x2030, TxPDO1 = 0x6064 + 0x606C after
+    # every SYNC, the statusword in TxPDO2 on change (type 255, no inhibit time); TxPDO3/4 and RxPDO2 off.
+    apply_pdo_layout(node, CURRENT_MODE_COMPACT)
+    assert sdo_values(
+        node,
+        [(0x1600, 0), (0x1600, 1), (0x1600, 2), (0x1400, 2), (0x1A00, 0), (0x1A00, 1), (0x1A00, 2), (0x1800, 2),
+         (0x1A01, 0), (0x1A01, 1), (0x1801, 2), (0x1801, 3)],
+    ) == {
+        (0x1600, 0): 2, (0x1600, 1): 0x60400010, (0x1600, 2): 0x20300010, (0x1400, 2): 1,
+        (0x1A00, 0): 2, (0x1A00, 1): 0x60640020, (0x1A00, 2): 0x606C0020, (0x1800, 2): 1,
+        (0x1A01, 0): 1, (0x1A01, 1): 0x60410010, (0x1801, 2): 255, (0x1801, 3): 0,
+    }  # fmt: skip
 
 
 def test_custom_layout_with_cob_id_inhibit_time_and_rtr(node: canopen.RemoteNode) -> None:

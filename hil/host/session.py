@@ -1,0 +1,46 @@
+"""The canopen objects a host program starts from: a Network on a bus, and one EPOS2 node per drive.
+
+Kept here so that everything that touches python canopen stays in ``hil.host`` (DESIGN 6): the scenario
+runner and the CLI build their host through these.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import canopen
+from canopen.profiles.p402 import BaseNode402
+
+from canopen_dict import eds_path
+from canopen_dict.indices import ODIndex
+
+__all__ = ["add_epos2_nodes", "network_on_bus", "write_current_gains"]
+
+#: canopen's notifier polls the bus this often (s): it bounds how long ``disconnect()`` takes (default 1 s).
+NOTIFIER_CYCLE_S = 0.05
+
+
+def network_on_bus(bus: Any) -> canopen.Network:
+    """A canopen Network listening on an open python-can ``bus`` (the caller shuts the bus down after
+    ``network.disconnect()``)."""
+    network = canopen.Network(bus)
+    network.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
+    network.connect()
+    return network
+
+
+def add_epos2_nodes(network: canopen.Network, node_ids: Sequence[int]) -> list[BaseNode402]:
+    """One ``BaseNode402`` with the EPOS2 dictionary (``canopen_dict.eds_path()``) per node ID, added to ``network``."""
+    nodes = []
+    for node_id in node_ids:
+        node = BaseNode402(node_id, eds_path())
+        network.add_node(node)
+        nodes.append(node)
+    return nodes
+
+
+def write_current_gains(node: canopen.RemoteNode, gains: tuple[int, int]) -> None:
+    """0x60F6:01 / 0x60F6:02, the current regulator's P and I gains in the EPOS2's units (mV/A, V/(A s))."""
+    node.sdo[ODIndex.CURRENT_CONTROL_PARAMETER_SET][1].raw = int(gains[0])
+    node.sdo[ODIndex.CURRENT_CONTROL_PARAMETER_SET][2].raw = int(gains[1])

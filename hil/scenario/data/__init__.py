@@ -1,0 +1,1 @@
+"""The shipped scenario files (``*.toml``); see docs/scenarios.md."""
