@@ -410,8 +410,9 @@ def _emulate(args: argparse.Namespace) -> int:
 
                 stats = emulate_scenario(scenario, bus, time_mode=args.time_mode, duration_s=args.duration)
                 if args.time_mode == "sync":
-                    print(f"{PROG}: stopped after {stats.get('syncs', 0)} SYNC cycles at sim time "
-                          f"{stats.get('now_us', 0) * 1e-6:.6f} s", flush=True)
+                    print(f"{PROG}: stopped at sim time {stats.get('now_us', 0) * 1e-6:.6f} s"
+                          f"{' (interrupted)' if stats.get('interrupted') else ''} after "
+                          f"{stats.get('syncs', 'the')} SYNC cycles", flush=True)  # fmt: skip
                     return 0
             else:
                 stats = run_realtime(bus, drives, duration_s=args.duration)

@@ -149,7 +149,13 @@ def emulate(
     if time_mode == "sync":
         period = scenario.host.period_us
         max_syncs = None if duration_s is None else max(1, round(duration_s * 1e6 / period))
-        stats: dict[str, Any] = dict(run_sync_stepped(bus, ports, period_us=period, max_syncs=max_syncs, stop_event=stop_event))
+        try:
+            stats: dict[str, Any] = dict(
+                run_sync_stepped(bus, ports, period_us=period, max_syncs=max_syncs, stop_event=stop_event)
+            )
+            stats["interrupted"] = False
+        except KeyboardInterrupt:  # Ctrl-C: the machine stops where the last SYNC left it
+            stats = {"interrupted": True, "now_us": machine.cosim.now_us}
     else:
         stats = dict(run_realtime(bus, ports, duration_s=duration_s, stop_event=stop_event))
     kit = kit_for(scenario)
