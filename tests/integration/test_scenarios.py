@@ -248,3 +248,20 @@ def test_host_cli_refuses_a_real_interface_without_the_opt_in(capsys: pytest.Cap
     assert main(["host", "--scenario", "rehab3", "--bus", "socketcan:can0"]) == 2
     err = capsys.readouterr().err
     assert "--allow-real-bus" in err and "can0" in err
+
+
+def test_a_perturbed_host_model_changes_the_commands_not_the_machine(short_runs: dict) -> None:
+    nominal, _ = short_runs["rehab3"]
+    heavier = run_lockstep(load_scenario("rehab3", ["host.model.scale.masses=1.2"]), duration_s=SHORT_S)
+    # The machine is the same robot: its mass matrix does not change with the host's belief.
+    a = build_machine(load_scenario("rehab3"))
+    b = build_machine(load_scenario("rehab3", ["host.model.scale.masses=1.2"]))
+    q0 = a.q0
+    np.testing.assert_array_equal(a.cosim.plant.mass_matrix(q0), b.cosim.plant.mass_matrix(q0))
+    # The host believes the bodies 20 % heavier: its model's gravity torques are 20 % larger (every mass and
+    # inertia of the robot scaled; the rotors' are the motor's and stay), and so are the commands it sends.
+    host_nominal = build_host(load_scenario("rehab3")).model
+    host_heavier = build_host(load_scenario("rehab3", ["host.model.scale.masses=1.2"])).model
+    np.testing.assert_allclose(host_heavier.gravity(q0), 1.2 * host_nominal.gravity(q0), rtol=1e-12, atol=1e-12)
+    assert np.all(np.abs(heavier.record.tau[0, :2]) > np.abs(nominal.record.tau[0, :2]))
+    assert not np.array_equal(heavier.record.current_setpoint_ma, nominal.record.current_setpoint_ma)
