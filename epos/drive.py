@@ -15,12 +15,15 @@ Order of work in one tick at time t (fixed, so runs are reproducible):
 5. the CiA 402 state machine applies the latest controlword;
 6. the current loop (every tick, 10 kHz): demand -> PI -> power stage -> motor, which
    moves the free shaft one exact step; the demand is 0x2030 in current mode (Operation
-   Enabled), else the one the 1 kHz regulators computed last;
+   Enabled), else the one the 1 kHz regulators computed last; the free shaft is held at its end stops
+   (``DriveConfig.switches``) and the winding current is checked against the over-current trip;
    -- the mechanical port: with an external shaft (below) the tick pauses here --
 7. at whole milliseconds, the 1 kHz tasks: the encoder is sampled (the shaft as it is after
-   step 6) and the velocity measured; then the operation mode (or the quick-stop ramp)
-   computes its demand, the position PID or velocity PI turns it into a current demand, and
-   the following error is checked. That demand is used by the current loop from the next
+   step 6) and the velocity measured; the supply voltage is checked against its window and the
+   digital inputs (home and limit switches) are sampled; then the operation mode (or the quick-stop
+   ramp) computes its demand (homing and interpolated position included), the position PID or
+   velocity PI turns it into a current demand, and the following error, the software position limits
+   and the limit switches are checked. That demand is used by the current loop from the next
    tick on: the 1 kHz loops sample and act at t + 100 us with no computation delay, and
    hold the current demand for 10 current-loop samples (docs/modes.md);
 8. asynchronous RxPDOs are applied (they reach the state machine in the next tick),
@@ -75,6 +78,8 @@ from .cia301.pdo import PdoService
 from .cia301.sdo_abort import SdoAbort, SdoAbortError
 from .cia301.sdo_server import SdoServer
 from .cia301.store_restore import StoreRestore
+from .cia402.homing import HOMING_METHODS, HomingMode, HomingParameters
+from .cia402.interpolated_position import InterpolatedPositionMode, IpmLimits, decode_record
 from .cia402.modes import IMPLEMENTED_MODES, OperationMode
 from .cia402.profile_position import PositionProfileParameters, ProfilePositionMode
 from .cia402.profile_velocity import ProfileVelocityMode
@@ -88,6 +93,7 @@ from .control.pid_position import PidPositionController
 from .errors import ConfigError
 from .faults import Reaction, lookup
 from .frames import NMT_COB_ID, NMT_ERROR_CONTROL_BASE, SDO_RX_BASE, CanFrame
+from .io import NEGATIVE_LIMIT_BIT, POSITIVE_LIMIT_BIT, DigitalInputs, SwitchLayout
 from .motor.dc_motor import DcMotor, MotorParameters
 from .motor.encoder import CurrentAverager, IncrementalEncoder, VelocityMeter
 from .motor.power_stage import PowerStage
@@ -100,8 +106,21 @@ _SLOW_TICK_S = SLOW_TICK_US * 1e-6
 _INT32_MASK = 0xFFFFFFFF
 _UINT32_OFF = 0xFFFFFFFF  # 0x6065 / 0x6067: this value switches the check off
 _FOLLOWING_ERROR = 0x8611
+_OVER_CURRENT = 0x2310
+_OVER_VOLTAGE = 0x3210
+_UNDER_VOLTAGE = 0x3220
+_NEGATIVE_LIMIT_ERROR = 0xFF06
+_POSITIVE_LIMIT_ERROR = 0xFF07
+_SOFTWARE_LIMIT_ERROR = 0xFF09
+_IPM_ERROR = 0xFF0C
+_INT32_MIN, _INT32_MAX = -(1 << 31), (1 << 31) - 1  # 0x607D:01 / :02 values that switch a limit off
 _CURRENT_MODE = int(OperationMode.CURRENT)
-_POSITION_MODES = frozenset({OperationMode.POSITION, OperationMode.PROFILE_POSITION})
+_POSITION_MODES = frozenset(
+    {OperationMode.POSITION, OperationMode.PROFILE_POSITION, OperationMode.HOMING, OperationMode.INTERPOLATED_POSITION}
+)
+# Modes whose demand is checked against the software position limits 0x607D (homing is not: the
+# position is not referenced while it runs).
+_SOFT_LIMIT_MODES = frozenset({OperationMode.POSITION, OperationMode.PROFILE_POSITION, OperationMode.INTERPOLATED_POSITION})
 _VELOCITY_MODES = frozenset({OperationMode.VELOCITY, OperationMode.PROFILE_VELOCITY})
 _RAMP_STATES = frozenset({State402.QUICK_STOP_ACTIVE, State402.FAULT_REACTION_ACTIVE_ENABLED})
 # Which regulator produced the current demand last (for a bumpless change of regulator).
@@ -130,16 +149,40 @@ class DriveConfig:
         belongs to an external model, :meth:`EposDrive.attach_shaft`).
     sdo_timeout_us : int
         Server-side time-out of a segmented SDO transfer.
+    switches : SwitchLayout or None
+        Home and limit switches on the digital inputs (0x2071:01) and the free shaft's end stops;
+        None (default): no switch is wired.
+    undervoltage_v, overvoltage_v : float
+        Supply window: below / above it the drive raises EMCY 0x3220 / 0x3210 and stays in Fault
+        until the supply is back inside (:meth:`EposDrive.set_supply_voltage`).
+        EPOS2-UNCONFIRMED: the trip levels are not published; 10 V and 75 V bracket the 70/10's
+        11..70 V supply range.
+    overcurrent_a : float
+        Hardware over-current trip (EMCY 0x2310) on the measured winding current.
+        EPOS2-UNCONFIRMED: the trip level is not published; 50 A is twice the 70/10's 25 A peak output.
     """
 
     motor: MotorParameters = field(default_factory=MotorParameters.maxon_148867)
     supply_voltage_v: float = 24.0
     load_torque_nm: float = 0.0
     sdo_timeout_us: int = 500_000
+    switches: SwitchLayout | None = None
+    undervoltage_v: float = 10.0
+    overvoltage_v: float = 75.0
+    overcurrent_a: float = 50.0
 
     def __post_init__(self) -> None:
         if not self.supply_voltage_v > 0:
             raise ConfigError(f"supply_voltage_v must be positive, got {self.supply_voltage_v}")
+        if not 0.0 <= self.undervoltage_v < self.overvoltage_v or not math.isfinite(self.overvoltage_v):
+            raise ConfigError(
+                f"undervoltage_v / overvoltage_v must satisfy 0 <= under < over < inf, got "
+                f"{self.undervoltage_v} / {self.overvoltage_v}"
+            )
+        if not (self.overcurrent_a > 0 and math.isfinite(self.overcurrent_a)):
+            raise ConfigError(f"overcurrent_a must be positive and finite, got {self.overcurrent_a}")
+        if self.switches is not None and not isinstance(self.switches, SwitchLayout):
+            raise ConfigError(f"switches must be a SwitchLayout or None, got {self.switches!r}")
         if self.sdo_timeout_us <= 0 or self.sdo_timeout_us % TICK_US:
             raise ConfigError(f"sdo_timeout_us must be a positive multiple of {TICK_US} us, got {self.sdo_timeout_us}")
 
@@ -181,6 +224,9 @@ class EposDrive:
         self.position_controller = PidPositionController(0.0, 0.0, 0.0, SLOW_TICK_US)
         self.profile_position = ProfilePositionMode(_SLOW_TICK_S)
         self.profile_velocity = ProfileVelocityMode(_SLOW_TICK_S)
+        self.homing = HomingMode(_SLOW_TICK_S)
+        self.interpolated_position = InterpolatedPositionMode()
+        self.position_referenced = False  # statusword bit 15: set when homing is attained
         self.regulator_demand_a = 0.0  # current demand from the 1 kHz regulators, held between samples
         self.position_demand_rad = 0.0
         self.velocity_demand_rad_s = 0.0
@@ -201,6 +247,17 @@ class EposDrive:
         self._external_shaft = False
         self._shaft_torque_nm = 0.0  # external shaft: mean k_t i over the last tick
         self._port_tick_us: int | None = None  # a tick paused at the mechanical port (advance_to_port)
+        # Digital inputs and the free shaft's end stops (DriveConfig.switches).
+        layout = self.config.switches
+        self._inputs = DigitalInputs(layout) if layout is not None else None
+        self._stops_rad = layout.stops_rad() if layout is not None and layout.has_stops else None
+        self._previous_count: int | None = None  # raw encoder count at the last sample (index pulses)
+        # Protections (checked at 1 kHz, the over-current at 10 kHz); each latch holds while its cause lasts.
+        self._supply_error: int | None = None
+        self._overcurrent_a = self.config.overcurrent_a
+        self._overcurrent_latched = False
+        self._limit_switch_latched = 0
+        self._soft_limit_latched = False
 
         # Protocol services.
         self.nmt = NmtSlave(node_id)
@@ -245,6 +302,15 @@ class EposDrive:
         store.add_listener(ODIndex.POSITION_CONTROL_PARAMETER_SET, lambda _sub, _v: self._apply_position_gains())
         store.add_validator(ODIndex.SENSOR_CONFIGURATION, self._validate_disabled)
         store.add_listener(ODIndex.SENSOR_CONFIGURATION, lambda _sub, _v: self._apply_encoder())
+        # Digital inputs, homing, the interpolation buffer.
+        store.add_reader(ODIndex.DIGITAL_INPUT_FUNCTIONALITIES, 1, self._digital_input_state)
+        store.add_validator(ODIndex.HOMING_METHOD, self._validate_homing_method)
+        ipm = self.interpolated_position
+        store.add_listener(ODIndex.INTERPOLATION_DATA_RECORD, lambda _sub, value: self._ipm_record(int(value)))
+        store.add_listener(ODIndex.INTERPOLATION_DATA_CONFIGURATION, self._ipm_configuration_written)
+        store.add_reader(ODIndex.INTERPOLATION_DATA_CONFIGURATION, 2, lambda: ipm.free)
+        store.add_reader(ODIndex.INTERPOLATION_DATA_CONFIGURATION, 4, lambda: ipm.used)
+        store.add_reader(ODIndex.INTERPOLATION_BUFFER, 1, self._ipm_buffer_status)
 
     @staticmethod
     def _to_int16_ma(current_a: float) -> int:
@@ -255,11 +321,56 @@ class EposDrive:
             mode = OperationMode(int(value))
         except ValueError:
             raise SdoAbortError(SdoAbort.VALUE_RANGE, f"no operation mode {value}") from None
+        if mode in (OperationMode.MASTER_ENCODER, OperationMode.STEP_DIRECTION):
+            # EPOS2-DEVIATION: the EPOS2 runs master encoder (-5) and step/direction (-6) from pulses on
+            # its digital inputs, which the emulator does not wire. The value is a valid EPOS2 mode, so
+            # "value range exceeded" (0x06090030) would be wrong; the drive's answer to a mode its
+            # configuration cannot serve is "general parameter incompatibility" (0x06040043, reference 5.5).
+            raise SdoAbortError(
+                SdoAbort.PARAMETER_INCOMPATIBLE, f"operation mode {mode.name}: no digital position input wired"
+            )
         if mode not in IMPLEMENTED_MODES:
-            # EPOS2-DEVIATION: the real drive runs homing (6), interpolated position (7) and the
-            # diagnostic / master encoder / step-direction modes; the emulator refuses them until
-            # they are implemented rather than half-running them.
-            raise SdoAbortError(SdoAbort.VALUE_RANGE, f"operation mode {mode.name} not emulated yet")
+            # EPOS2-DEVIATION: diagnostic mode (-4) is maxon's GUI-only mode (listed by the gen-1
+            # specification alone); it is refused as out of range.
+            raise SdoAbortError(SdoAbort.VALUE_RANGE, f"operation mode {mode.name} not emulated")
+
+    @staticmethod
+    def _validate_homing_method(_sub: int, value: int | bytes) -> None:
+        # EPOS2-UNCONFIRMED: 0x6098 takes the methods of the reference's table (2.5) only; others (the
+        # CiA 402 methods 3..6, 8..10, 12..16, 19..22, 24..26, 28..32, 36, 37) are refused with 0x06090030.
+        if int(value) not in HOMING_METHODS:
+            raise SdoAbortError(SdoAbort.VALUE_RANGE, f"homing method {value} not supported by the EPOS2")
+
+    def _digital_input_state(self) -> int:
+        """0x2071:01: the switch functionalities, polarity 0x2071:03 applied, masked with 0x2071:02.
+
+        EPOS2-UNCONFIRMED: the mask selects the functionalities shown (and acted on); a polarity bit of 1
+        inverts the input; the execution mask 0x2071:04 is not used (limit switches always act).
+        """
+        if self._inputs is None:
+            physical = 0
+        else:
+            physical = self._inputs.bits(self.motor.angle_rad)
+        store = self.store
+        index = ODIndex.DIGITAL_INPUT_FUNCTIONALITIES
+        mask = int(store.stored(index, 2))
+        polarity = int(store.stored(index, 3))
+        return (physical ^ (polarity & 0x0007)) & mask
+
+    def _ipm_record(self, value: int) -> None:
+        position_qc, velocity_rpm, time_ms = decode_record(value)
+        if self.interpolated_position.push(position_qc * self._rad_per_qc, rpm_to_rad_s(velocity_rpm), time_ms):
+            self.report_error(_IPM_ERROR)  # overflow
+
+    def _ipm_configuration_written(self, sub: int, value: int | bytes) -> None:
+        if sub == 6:
+            self.interpolated_position.buffer_clear(int(value))
+
+    def _ipm_buffer_status(self) -> int:
+        store = self.store
+        return self.interpolated_position.buffer_status(
+            int(store.stored(ODIndex.INTERPOLATION_BUFFER, 2)), int(store.stored(ODIndex.INTERPOLATION_BUFFER, 3))
+        )
 
     @staticmethod
     def _validate_profile_type(_sub: int, value: int | bytes) -> None:
@@ -318,6 +429,9 @@ class EposDrive:
         # The regulator gains are per quadcount (canopen_dict.units): a new resolution changes them in SI.
         self._apply_velocity_gains()
         self._apply_position_gains()
+        # A new resolution rescales the counter; keep the reported position continuous (but no longer
+        # referenced to a home position).
+        self.position_referenced = False
         # A new resolution rescales the counter; keep the reported position continuous.
         self._position_offset_qc = self.encoder.count(self.motor.angle_rad) - old
         self.velocity_meter.update(self.encoder.count(self.motor.angle_rad))
@@ -336,10 +450,16 @@ class EposDrive:
                 extra |= self.profile_position.status_bits
             elif running is OperationMode.PROFILE_VELOCITY:
                 extra |= self.profile_velocity.status_bits
+            elif running is OperationMode.HOMING:
+                extra |= self.homing.status_bits
+            elif running is OperationMode.INTERPOLATED_POSITION:
+                extra |= self.interpolated_position.status_bits
         elif sm.quick_stop_active and self._quick_stop_ramp_done:
             # EPOS2-UNCONFIRMED: target reached (bit 10) shown once the quick-stop ramp has ended, as
             # CiA 402 does for quick-stop option codes that stay in Quick Stop Active.
             extra |= StatusWord.TARGET_REACHED
+        if self.position_referenced:
+            extra |= StatusWord.POSITION_REFERENCED
         return sm.statusword(remote=self.nmt.state is NmtState.OPERATIONAL, extra=int(extra))
 
     def _position_demand_qc(self) -> int:
@@ -355,12 +475,52 @@ class EposDrive:
         return max(-32768, min(32767, round_half_away(self.following_error_rad / self._rad_per_qc)))
 
     def _controlword_written(self, value: int) -> None:
-        accept = self.state_machine.operation_enabled and self._mode() == OperationMode.PROFILE_POSITION
+        mode = self._mode()
+        accept = self.state_machine.operation_enabled and mode == OperationMode.PROFILE_POSITION
         self.profile_position.controlword_written(value, accept=accept)
+        self.homing.controlword_written(value)
+        self.interpolated_position.controlword_written(value)
 
     def position_actual_qc(self) -> int:
         """0x6064: encoder count since the last reset, wrapped to INT32."""
         return _int32(self.encoder.count(self.motor.angle_rad) - self._position_offset_qc)
+
+    # -- the supply ---------------------------------------------------------------------------
+
+    @property
+    def supply_voltage_v(self) -> float:
+        """The power stage's supply voltage now, V."""
+        return self.power_stage.supply_voltage_v
+
+    def set_supply_voltage(self, voltage_v: float) -> None:
+        """Change the power supply at run time (a scenario's sagging, failing or overshooting supply).
+
+        The current loop saturates at the new voltage from the next tick. At the next 1 kHz sample a
+        voltage outside ``[config.undervoltage_v, config.overvoltage_v]`` raises EMCY 0x3220 (under) or
+        0x3210 (over) with the "disable" reaction; the fault cannot be reset while the voltage stays outside
+        (reference 4.5, transition 15: "clear fault if no fault is still present").
+
+        Parameters
+        ----------
+        voltage_v : float
+            Supply voltage, V, finite and >= 0 (0: supply off).
+
+        Raises
+        ------
+        ValueError
+            If ``voltage_v`` is not a finite number >= 0.
+        """
+        self.power_stage.set_supply_voltage(voltage_v)
+
+    @property
+    def fault_persists(self) -> bool:
+        """Whether the cause of a fault is still present, so that a fault reset is refused now.
+
+        True while the supply is outside its window (EMCY 0x3210 / 0x3220). The other errors describe
+        an event (over-current, lost master, following error, a limit passed) whose cause ends with
+        the fault reaction; their faults may be reset at once.
+        """
+        return self._supply_error is not None
 
     # -- the mechanical port ------------------------------------------------------------------
 
@@ -522,6 +682,13 @@ class EposDrive:
             self._stop_regulators()
             self._position_offset_qc = self.encoder.count(self.motor.angle_rad)
             self.emcy.reset()
+            self.position_referenced = False
+            self.interpolated_position.buffer_clear(0)
+            self._supply_error = None
+            self._overcurrent_latched = False
+            self._limit_switch_latched = 0
+            self._soft_limit_latched = False
+            self._previous_count = None
         # EPOS2-UNCONFIRMED: initialisation takes no simulated time; the boot-up frame goes
         # out in the tick that carries out the reset (the real drive needs some ms).
         self.sdo.reset()
@@ -595,14 +762,18 @@ class EposDrive:
         if now_us % SLOW_TICK_US == 0:
             count = self.encoder.count(self.motor.angle_rad)
             self.velocity_meter.update(count)
+            self._check_supply()
             self._slow_step(count)
+            self._previous_count = count
 
         operational = self.nmt.state is NmtState.OPERATIONAL
         out.extend(self.pdo.advance(now_us, operational))
         self.heartbeat_consumer.advance(now_us)
+        # Guarding before EMCY, so that a life-guarding error goes out in the tick that detects it.
+        guarding = self.guarding.advance(now_us, self.nmt.state)
         out.extend(self.emcy.advance(now_us, enabled=self.nmt.state is not NmtState.STOPPED))
         out.extend(self.heartbeat.advance(now_us, self.nmt.state))
-        out.extend(self.guarding.advance(now_us, self.nmt.state))
+        out.extend(guarding)
 
     def _nmt_command(self, command: NmtCommand, now_us: int, out: list[CanFrame]) -> None:
         if command in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
@@ -635,6 +806,7 @@ class EposDrive:
             quick_stop_done=ramp_done,
             fault_reaction_done=ramp_done,
             enable_allowed=mode in IMPLEMENTED_MODES,
+            fault_present=self._supply_error is not None,
         )
         if self._quick_stop_ramp is not None or sm.state in _RAMP_STATES:
             self._track_quick_stop()
@@ -673,6 +845,15 @@ class EposDrive:
                 self._shaft_torque_nm = self.config.motor.torque_constant_nm_a * mean_a
             else:
                 motor.step(terminal_v, self.load_torque_nm)
+                if self._stops_rad is not None:
+                    self._end_stops()
+            if abs(motor.current_a) > self._overcurrent_a:
+                # Hardware trip on the winding current, at 10 kHz (one compare per tick).
+                if not self._overcurrent_latched:
+                    self._overcurrent_latched = True
+                    self.report_error(_OVER_CURRENT)
+            else:
+                self._overcurrent_latched = False
         else:
             self.current_demand_a = 0.0
             self.power_stage.enabled = False
@@ -712,7 +893,7 @@ class EposDrive:
         self._regulator = kind
 
     def _slow_step(self, count: int) -> None:
-        """The 1 kHz work after the velocity measurement: mode, regulator, following error.
+        """The 1 kHz work after the velocity measurement: mode, regulator, following error, limits and switches.
 
         EPOS2-UNCONFIRMED: the position and velocity loops sample the encoder right after the current-loop
         step of the millisecond tick and their current demand acts from the next tick on, for 10 samples,
@@ -724,6 +905,9 @@ class EposDrive:
         position_rad = (count - self._position_offset_qc) * rad_per_qc
         measured_rad_s = self.velocity_meter.qc_per_s * rad_per_qc
         self.position_actual_rad = position_rad
+        inputs = self._digital_input_state() if self._inputs is not None else 0
+        if self.interpolated_position.active and not sm.operation_enabled:
+            self.interpolated_position.deactivate()  # re-enabling is needed before a restart ([IPM])
         if sm.state in _RAMP_STATES:
             self._running_mode = None
             self._quick_stop_step(position_rad, measured_rad_s)
@@ -736,8 +920,12 @@ class EposDrive:
         mode = OperationMode(self._mode())
         if mode is not self._running_mode:
             self._start_mode(mode, position_rad, measured_rad_s)
+        if inputs & (NEGATIVE_LIMIT_BIT | POSITIVE_LIMIT_BIT) != self._limit_switch_latched:
+            self._check_limit_switches(inputs, mode)
         if mode in _POSITION_MODES:
-            self._position_step(mode, position_rad)
+            self._position_step(mode, position_rad, count, inputs)
+            if self.state_machine.operation_enabled and mode in _SOFT_LIMIT_MODES:
+                self._check_software_limits()
         elif mode in _VELOCITY_MODES:
             self._velocity_step(mode, measured_rad_s)
         else:  # current mode: 0x2030 is read by the current loop itself
@@ -758,8 +946,15 @@ class EposDrive:
         self.position_demand_rad = position_rad
         self.velocity_demand_rad_s = 0.0
         self.acceleration_demand_rad_s2 = 0.0
+        # EPOS2-UNCONFIRMED: a mode started with the shaft outside 0x607D may move back in: the software
+        # limit error is raised only when the demand or the actual position goes from inside to outside.
+        self._soft_limit_latched = self._outside_software_limits(position_rad, position_rad)
         if mode is OperationMode.PROFILE_POSITION:
             self.profile_position.reset(position_rad)
+        elif mode is OperationMode.HOMING:
+            self.homing.reset(position_rad)
+        elif mode is OperationMode.INTERPOLATED_POSITION:
+            self.interpolated_position.reset(position_rad)
         elif mode is OperationMode.PROFILE_VELOCITY:
             # EPOS2-UNCONFIRMED: the velocity profile starts from the measured speed.
             self.profile_velocity.reset(measured_rad_s)
@@ -785,10 +980,14 @@ class EposDrive:
         limit = self._max_speed_rpm()
         return rpm_to_rad_s(max(-limit, min(limit, int(self.store.stored(ODIndex.VELOCITY_MODE_SETTING_VALUE)))))
 
-    def _position_step(self, mode: OperationMode, position_rad: float) -> None:
+    def _position_step(self, mode: OperationMode, position_rad: float, count: int, inputs: int) -> None:
         store = self.store
         rad_per_qc = self._rad_per_qc
-        if mode is OperationMode.PROFILE_POSITION:
+        if mode is OperationMode.HOMING:
+            demand, velocity, acceleration, position_rad = self._homing_step(position_rad, count, inputs)
+        elif mode is OperationMode.INTERPOLATED_POSITION:
+            demand, velocity, acceleration = self._ipm_step()
+        elif mode is OperationMode.PROFILE_POSITION:
             window_qc = int(store.stored(ODIndex.POSITION_WINDOW))
             limit_rpm = min(int(store.stored(ODIndex.PROFILE_VELOCITY)), int(store.stored(ODIndex.MAX_PROFILE_VELOCITY)))
             # EPOS2-UNCONFIRMED: a profile velocity of 0 rpm is taken as 1 rpm rather than refused.
@@ -826,6 +1025,133 @@ class EposDrive:
             if not self._following_error_latched:
                 self._following_error_latched = True
                 self.report_error(_FOLLOWING_ERROR)
+
+    def _homing_step(self, position_rad: float, count: int, inputs: int) -> tuple[float, float, float, float]:
+        """Homing at one sample: the demand, and the actual position (redefined when homing ends)."""
+        store = self.store
+        rad_per_qc = self._rad_per_qc
+        index_rad: float | None = None
+        previous = self._previous_count
+        if previous is not None:
+            cpt = self.encoder.counts_per_turn
+            turn_before, turn_now = previous // cpt, count // cpt
+            if turn_before != turn_now:
+                # EPOS2-UNCONFIRMED: the index pulse sits at every whole turn of the raw encoder count
+                # (motor angle 0 at power-on), and the counter latches its exact position.
+                index_rad = (max(turn_before, turn_now) * cpt - self._position_offset_qc) * rad_per_qc
+        speeds = ODIndex.HOMING_SPEEDS
+        params = HomingParameters(
+            method=int(store.stored(ODIndex.HOMING_METHOD)),
+            fast_rad_s=rpm_to_rad_s(int(store.stored(speeds, 1))),
+            slow_rad_s=rpm_to_rad_s(int(store.stored(speeds, 2))),
+            acceleration_rad_s2=self._acceleration_rad_s2(ODIndex.HOMING_ACCELERATION),
+            offset_rad=int(store.stored(ODIndex.HOME_OFFSET)) * rad_per_qc,
+            current_threshold_a=ma_to_a(int(store.stored(ODIndex.CURRENT_THRESHOLD_FOR_HOMING_MODE))),
+        )
+        homing = self.homing
+        homing.step(self.state_machine.controlword, position_rad, inputs, index_rad, self.regulator_demand_a, params)
+        if homing.reset_regulator:
+            # EPOS2-UNCONFIRMED: once the hard stop is found the position PID restarts from 0 A, so the
+            # integral wound up against the stop does not push the shaft off the home position.
+            self.position_controller.reset(0.0)
+        reached = homing.home_reached_rad
+        if reached is not None:
+            # The point reached becomes the home position 0x2081: shift the frame of 0x6064 by whole counts.
+            delta_qc = int(store.stored(ODIndex.HOME_POSITION)) - round_half_away(reached / rad_per_qc)
+            self._position_offset_qc -= delta_qc
+            delta_rad = delta_qc * rad_per_qc
+            homing.shift(delta_rad)
+            position_rad += delta_rad
+            self.position_actual_rad = position_rad
+            self.position_demand_rad += delta_rad
+            self.position_referenced = True
+        return homing.demand_position, homing.demand_velocity, homing.demand_acceleration, position_rad
+
+    def _ipm_step(self) -> tuple[float, float, float]:
+        store = self.store
+        max_acceleration = int(store.stored(ODIndex.MAX_ACCELERATION))
+        limits = IpmLimits(
+            warning_velocity=rpm_to_rad_s(int(store.stored(ODIndex.PROFILE_VELOCITY))),
+            max_velocity=rpm_to_rad_s(int(store.stored(ODIndex.MAX_PROFILE_VELOCITY))),
+            warning_acceleration=rpm_per_s_to_rad_s2(int(store.stored(ODIndex.PROFILE_ACCELERATION))),
+            max_acceleration=math.inf if max_acceleration == _UINT32_OFF else rpm_per_s_to_rad_s2(max_acceleration),
+            deceleration=self._acceleration_rad_s2(ODIndex.PROFILE_DECELERATION),
+            underflow_warning=int(store.stored(ODIndex.INTERPOLATION_BUFFER, 2)),
+            overflow_warning=int(store.stored(ODIndex.INTERPOLATION_BUFFER, 3)),
+        )
+        ipm = self.interpolated_position
+        if ipm.step(self.state_machine.controlword, limits):
+            self.report_error(_IPM_ERROR)
+        return ipm.demand_position, ipm.demand_velocity, ipm.demand_acceleration
+
+    def _outside_software_limits(self, demand_rad: float, actual_rad: float) -> bool:
+        store = self.store
+        index = ODIndex.SOFTWARE_POSITION_LIMIT
+        low = int(store.stored(index, 1))
+        high = int(store.stored(index, 2))
+        rad_per_qc = self._rad_per_qc
+        if low != _INT32_MIN:
+            limit = low * rad_per_qc
+            if demand_rad < limit or actual_rad < limit:
+                return True
+        if high != _INT32_MAX:
+            limit = high * rad_per_qc
+            if demand_rad > limit or actual_rad > limit:
+                return True
+        return False
+
+    def _check_software_limits(self) -> None:
+        """0x607D in the position modes: EMCY 0xFF09 (quick stop) when the demand or actual position leaves it."""
+        outside = self._outside_software_limits(self.position_demand_rad, self.position_actual_rad)
+        if outside and not self._soft_limit_latched:
+            self._soft_limit_latched = True
+            self.report_error(_SOFTWARE_LIMIT_ERROR)
+        elif not outside:
+            self._soft_limit_latched = False
+
+    def _check_limit_switches(self, inputs: int, mode: OperationMode) -> None:
+        """A limit switch that becomes active in Operation Enabled: EMCY 0xFF06 / 0xFF07 (quick stop).
+
+        Homing uses the limit switches as references and raises no error.
+        EPOS2-UNCONFIRMED: only a switch that becomes active raises the error, so after the fault reset
+        the host can move the shaft off a switch it is standing on.
+        """
+        active = inputs & (NEGATIVE_LIMIT_BIT | POSITIVE_LIMIT_BIT)
+        rising = active & ~self._limit_switch_latched
+        self._limit_switch_latched = active
+        if mode is OperationMode.HOMING:
+            return
+        if rising & NEGATIVE_LIMIT_BIT:
+            self.report_error(_NEGATIVE_LIMIT_ERROR)
+        elif rising & POSITIVE_LIMIT_BIT:
+            self.report_error(_POSITIVE_LIMIT_ERROR)
+
+    def _check_supply(self) -> None:
+        """Supply window at 1 kHz: EMCY 0x3220 / 0x3210 once when the supply leaves it; held while outside."""
+        voltage = self.power_stage.supply_voltage_v
+        config = self.config
+        if voltage < config.undervoltage_v:
+            code: int | None = _UNDER_VOLTAGE
+        elif voltage > config.overvoltage_v:
+            code = _OVER_VOLTAGE
+        else:
+            code = None
+        if code != self._supply_error:
+            self._supply_error = code
+            if code is not None:
+                self.report_error(code)
+
+    def _end_stops(self) -> None:
+        """The free shaft's mechanical end stops: it cannot pass them and stops dead there."""
+        stops = self._stops_rad
+        assert stops is not None
+        motor = self.motor
+        if motor.angle_rad < stops[0]:
+            motor.angle_rad = stops[0]
+            motor.omega_rad_s = max(0.0, motor.omega_rad_s)
+        elif motor.angle_rad > stops[1]:
+            motor.angle_rad = stops[1]
+            motor.omega_rad_s = min(0.0, motor.omega_rad_s)
 
     def _velocity_step(self, mode: OperationMode, measured_rad_s: float) -> None:
         store = self.store

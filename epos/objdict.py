@@ -77,6 +77,14 @@ class ObjectStore:
         """Call ``listener(subindex, value)`` after a write to ``index`` was stored."""
         self._listeners.setdefault(index, []).append(listener)
 
+    def has_reader(self, index: int, subindex: int) -> bool:
+        """Whether the entry's value comes from a reader (a live value) rather than the store."""
+        return (index, subindex) in self._readers
+
+    def has_validators(self, index: int) -> bool:
+        """Whether a checked write to ``index`` may be refused by a validator."""
+        return bool(self._validators.get(index))
+
     def entry(self, index: int, subindex: int = 0) -> EntrySpec:
         """The entry spec, or :class:`SdoAbortError` 0x06020000 / 0x06090011 if absent."""
         obj = self.spec.objects.get(index)

@@ -97,6 +97,15 @@ TPDO_TRANSMISSION_TYPES = frozenset(
 )
 
 
+#: CAN-IDs CiA 301 forbids for configurable communication objects (inclusive ranges).
+RESTRICTED_CAN_IDS = ((0x000, 0x07F), (0x101, 0x180), (0x581, 0x5FF), (0x601, 0x67F), (0x6E0, 0x6FF), (0x701, 0x7FF))
+
+
+def is_restricted_can_id(can_id: int) -> bool:
+    """Whether CiA 301 reserves ``can_id`` (NMT, the SYNC/EMCY range, SDO, NMT error control, LSS)."""
+    return any(low <= can_id <= high for low, high in RESTRICTED_CAN_IDS)
+
+
 def _as_int(value: Value) -> int:
     assert isinstance(value, int), f"integer expected, got {value!r}"
     return value
@@ -664,6 +673,10 @@ class PdoService:
     def _validate_communication(self, pdo: Rpdo | Tpdo, subindex: int, value: int) -> None:
         if subindex == _CommSub.COB_ID:
             self._check_cob_id_format(value)
+            if not value & COB_ID_INVALID and is_restricted_can_id(value & CAN_ID_MASK):
+                # EPOS2-UNCONFIRMED: CiA 301 reserves these CAN-IDs (NMT, SYNC/EMCY range, the SDO and NMT
+                # error-control identifiers of every node); a valid PDO on them is refused with 0x06090030.
+                raise SdoAbortError(SdoAbort.VALUE_RANGE, f"CAN-ID 0x{value & CAN_ID_MASK:03X} is restricted")
             old = _as_int(self._store.get(pdo.communication_index, _CommSub.COB_ID))
             both_valid = not old & COB_ID_INVALID and not value & COB_ID_INVALID
             if both_valid and (old & CAN_ID_MASK) != (value & CAN_ID_MASK):

@@ -47,6 +47,8 @@ SDO_FRAME_LENGTH = 8
 SEGMENT_DATA_LENGTH = 7
 #: Data bytes carried by an expedited transfer.
 EXPEDITED_DATA_LENGTH = 4
+#: Most bytes a segmented download to a string or domain entry may bring (fixed-size entries: their size).
+MAX_SEGMENTED_DOWNLOAD_BYTES = 65536
 
 # Command-byte bit fields (CiA 301).
 _SPECIFIER_SHIFT = 5
@@ -103,6 +105,9 @@ class _Transfer:
         Upload: the bytes still to send. Download: the bytes received so far.
     size_bytes : int or None
         Download: the size the client indicated, ``None`` if it indicated none.
+    entry_size : int or None
+        Download: the size of the entry written, ``None`` for a string or domain (then at most
+        :data:`MAX_SEGMENTED_DOWNLOAD_BYTES` are taken).
     """
 
     direction: _Direction
@@ -112,6 +117,7 @@ class _Transfer:
     toggle: int = 0
     data: bytearray = field(default_factory=bytearray)
     size_bytes: int | None = None
+    entry_size: int | None = None
 
 
 def _address(request: bytes) -> tuple[int, int]:
@@ -383,7 +389,12 @@ class SdoServer:
         size_bytes = int.from_bytes(request[4:8], "little") if size_indicated else None
         self._check_download_target(index, subindex, size_bytes)
         self._transfer = _Transfer(
-            _Direction.DOWNLOAD, index, subindex, now_us + self._timeout_us, size_bytes=size_bytes
+            _Direction.DOWNLOAD,
+            index,
+            subindex,
+            now_us + self._timeout_us,
+            size_bytes=size_bytes,
+            entry_size=self._store.entry(index, subindex).size,
         )
         return _frame_data(ServerCommand.INITIATE_DOWNLOAD, index, subindex, b"")
 
@@ -415,6 +426,12 @@ class SdoServer:
         if transfer.size_bytes is not None and len(transfer.data) > transfer.size_bytes:
             # More bytes than indicated: refused as soon as it is known.
             raise SdoAbortError(SdoAbort.LENGTH_MISMATCH)
+        entry_size = transfer.entry_size
+        if len(transfer.data) > (MAX_SEGMENTED_DOWNLOAD_BYTES if entry_size is None else entry_size):
+            # EPOS2-UNCONFIRMED: more bytes than the entry can take are refused at the segment that brings
+            # them (0x06070012; 0x05040005 past the cap of a string), not after the last one, so that a
+            # client that never ends its transfer cannot make the server collect without bound.
+            raise SdoAbortError(SdoAbort.OUT_OF_MEMORY if entry_size is None else SdoAbort.LENGTH_TOO_HIGH)
         if command & _LAST_SEGMENT_BIT:
             if transfer.size_bytes is not None and len(transfer.data) != transfer.size_bytes:
                 raise SdoAbortError(SdoAbort.LENGTH_MISMATCH)

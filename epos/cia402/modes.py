@@ -56,12 +56,14 @@ IMPLEMENTED_MODES: Final[frozenset[OperationMode]] = frozenset(
         OperationMode.POSITION,
         OperationMode.VELOCITY,
         OperationMode.CURRENT,
+        OperationMode.HOMING,
+        OperationMode.INTERPOLATED_POSITION,
     }
 )
 """Modes this emulator can run; 0x6060 refuses the others and the drive does not enable operation in them.
 
-Homing (6), interpolated position (7), diagnostic (-4), master encoder (-5) and step/direction (-6)
-are not emulated yet."""
+Diagnostic (-4), master encoder (-5) and step/direction (-6) are not emulated: the last two need pulses on
+the digital inputs, which the emulator does not wire (``epos.drive`` refuses them with 0x06040043)."""
 
 _MODE_NUMBERS: Final[frozenset[int]] = frozenset(int(mode) for mode in OperationMode)
 

@@ -65,6 +65,23 @@ class PowerStage:
         """DC bus voltage, V."""
         return self._supply_voltage_v
 
+    def set_supply_voltage(self, supply_voltage_v: float) -> None:
+        """Change the DC bus voltage at run time (a sagging or switched-off supply: 0 V is allowed).
+
+        Raises
+        ------
+        ValueError
+            If the value is not a finite number >= 0.
+        """
+        if (
+            isinstance(supply_voltage_v, bool)
+            or not isinstance(supply_voltage_v, (int, float))
+            or not math.isfinite(supply_voltage_v)
+            or supply_voltage_v < 0.0
+        ):
+            raise ValueError(f"supply voltage must be a finite number >= 0 V, got {supply_voltage_v!r}")
+        self._supply_voltage_v = float(supply_voltage_v)
+
     def terminal_voltage(self, demand_v: float) -> float:
         """Terminal voltage realised for a demanded voltage.
 

@@ -386,6 +386,11 @@ class CyclicController:
         Host-side clipping of the set values; read from 0x6410:02 by :meth:`configure` if not given.
     tx_timeout_s : float, optional
         Real bus: how long to wait for a SYNC's TxPDOs (default: half a period).
+    velocity_window : int, default 1
+        How the loop measures the motor speeds: 1 takes 0x606C (rpm, the drive's count difference over 1 ms:
+        30 rpm per count at 2000 qc/turn); ``N > 1`` differences the positions of the last ``N`` SYNCs,
+        ``omega = 2 pi (qc_k - qc_{k-N}) / (cpt N T)``: ``N`` times finer, ``(N - 1) T / 2`` later than 0x606C
+        (fewer cycles at the start). For laws whose damping acts on a slow motion.
     stop_on_fault : bool
         Raise :class:`ControllerError` when a drive's statusword leaves Operation Enabled.
     clock, sleep : callable, optional
@@ -414,6 +419,7 @@ class CyclicController:
         counts_per_turn: int | Sequence[int] | None = None,
         current_limits_ma: int | Sequence[int] | None = None,
         tx_timeout_s: float | None = None,
+        velocity_window: int = 1,
         stop_on_fault: bool = True,
         clock: Callable[[], float] | None = None,
         sleep: Callable[[float], None] | None = None,
@@ -461,6 +467,10 @@ class CyclicController:
         self.current_limits_ma = None if limits is None else limits.astype(np.int64)
         self.tx_timeout_s = 0.5 * period_us * 1e-6 if tx_timeout_s is None else float(tx_timeout_s)
         self.stop_on_fault = stop_on_fault
+        if isinstance(velocity_window, bool) or not isinstance(velocity_window, int) or velocity_window < 1:
+            raise ValueError(f"velocity_window must be a whole number of cycles >= 1, got {velocity_window!r}")
+        self.velocity_window = velocity_window
+        self._positions: list[IntArray] = []
         self.home_qc = np.zeros(n, dtype=np.int64)
         self.home_angle_rad = np.zeros(n)
         # Where the layout puts what the loop reads and writes.
@@ -589,6 +599,7 @@ class CyclicController:
         self._subscribe()
         self.law.reset()
         self.cycle = 0
+        self._positions = []
         if isinstance(self._pacer, _Lockstep):
             self._pacer.start_us = None
         else:
@@ -641,8 +652,9 @@ class CyclicController:
                         node_id=node.id,
                         statusword=int(sw),
                     )
+        speeds_rpm = self._windowed_rpm(position_qc) if self.velocity_window > 1 else velocity_rpm
         q, qd = joint_state_from_actuals(
-            self.coupling, position_qc, velocity_rpm, self.counts_per_turn,
+            self.coupling, position_qc, speeds_rpm, self.counts_per_turn,
             home_qc=self.home_qc, home_angle_rad=self.home_angle_rad,
         )  # fmt: skip
         # 3. The law.
@@ -665,6 +677,19 @@ class CyclicController:
             law_output=out, tau=np.asarray(tau, dtype=float), motor_torque_nm=tau_m, current_demand_a=current_a,
             current_setpoint_ma=setpoint, clipped=clipped, missing_pdos=missing, overrun=overrun,
         )  # fmt: skip
+
+    def _windowed_rpm(self, position_qc: IntArray) -> Array:
+        """Motor speeds (rpm, as a float) from the positions of the last ``velocity_window`` SYNCs."""
+        history = self._positions
+        history.append(position_qc.copy())
+        if len(history) > self.velocity_window + 1:
+            del history[0]
+        span = len(history) - 1
+        if span == 0:
+            return np.zeros(self.n_joints)
+        assert self.counts_per_turn is not None
+        turns = (history[-1] - history[0]) / self.counts_per_turn.astype(float)
+        return turns * _SECONDS_PER_MINUTE / (span * self.period_us * 1e-6)
 
     def run(
         self,

@@ -30,11 +30,19 @@ def network_on_bus(bus: Any) -> canopen.Network:
     return network
 
 
-def add_epos2_nodes(network: canopen.Network, node_ids: Sequence[int]) -> list[BaseNode402]:
-    """One ``BaseNode402`` with the EPOS2 dictionary (``canopen_dict.eds_path()``) per node ID, added to ``network``."""
+def add_epos2_nodes(
+    network: canopen.Network, node_ids: Sequence[int], *, sdo_timeout_s: float | None = None
+) -> list[BaseNode402]:
+    """One ``BaseNode402`` with the EPOS2 dictionary (``canopen_dict.eds_path()``) per node ID, added to ``network``.
+
+    ``sdo_timeout_s`` replaces canopen's 0.3 s SDO response time-out (an emulator that is SYNC-stepped answers a
+    request only after the cycle it is running, which on a slow machine can take longer).
+    """
     nodes = []
     for node_id in node_ids:
         node = BaseNode402(node_id, eds_path())
+        if sdo_timeout_s is not None:
+            node.sdo.RESPONSE_TIMEOUT = float(sdo_timeout_s)
         network.add_node(node)
         nodes.append(node)
     return nodes

@@ -186,10 +186,12 @@ def test_base_node_402_reaches_operation_enabled(bench: Bench) -> None:
 
 def test_modes_not_emulated_are_refused_and_the_default_mode_enables(bench: Bench) -> None:
     node = bench.nodes[1]
-    for mode in (6, 7, -4, -5, -6):  # homing, IPM, diagnostic, master encoder, step/direction: not yet
+    # Diagnostic mode is not emulated (value range); master encoder and step/direction need pulse inputs the
+    # emulator does not wire (parameter incompatibility, docs/modes.md).
+    for mode, code in ((-4, 0x06090030), (-5, 0x06040043), (-6, 0x06040043)):
         with pytest.raises(canopen.SdoAbortedError) as info:
             node.sdo[0x6060].raw = mode
-        assert info.value.code == 0x06090030
+        assert info.value.code == code
     assert node.sdo[0x6061].raw == 1  # the EDS default, profile position, is kept
     node.sdo[0x6040].raw = 0x0006
     node.sdo[0x6040].raw = 0x0007

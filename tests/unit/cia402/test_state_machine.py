@@ -953,6 +953,8 @@ def test_modes_maxon_numbers() -> None:
             OperationMode.POSITION,
             OperationMode.VELOCITY,
             OperationMode.CURRENT,
+            OperationMode.HOMING,
+            OperationMode.INTERPOLATED_POSITION,
         }
     )
     assert DEFAULT_MODE is OperationMode.PROFILE_POSITION
@@ -960,8 +962,8 @@ def test_modes_maxon_numbers() -> None:
 
 @pytest.mark.parametrize(
     ("value", "valid", "implemented"),
-    [(1, True, True), (3, True, True), (-1, True, True), (-2, True, True), (-3, True, True), (6, True, False),
-     (7, True, False), (-4, True, False), (-6, True, False), (0, False, False), (2, False, False),
+    [(1, True, True), (3, True, True), (-1, True, True), (-2, True, True), (-3, True, True), (6, True, True),
+     (7, True, True), (-5, True, False), (-4, True, False), (-6, True, False), (0, False, False), (2, False, False),
      (8, False, False), (-7, False, False), (True, False, False)],
 )
 def test_modes_valid_and_implemented(value: int, valid: bool, implemented: bool) -> None:

@@ -43,3 +43,16 @@ def test_power_stage_disabled_gives_no_voltage() -> None:
 def test_power_stage_rejects_bad_supply(bad: float) -> None:
     with pytest.raises(ConfigError, match="supply_voltage_v"):
         PowerStage(bad)
+
+
+def test_power_stage_supply_can_change_at_run_time() -> None:
+    stage = PowerStage(supply_voltage_v=24.0)
+    stage.set_supply_voltage(8.0)  # a sagging supply: the rails follow at once
+    assert stage.supply_voltage_v == 8.0
+    assert stage.terminal_voltage(20.0) == 8.0 and stage.saturated
+    stage.set_supply_voltage(0)  # switched off: allowed, no voltage available
+    assert stage.terminal_voltage(-3.0) == 0.0
+    for bad in (-0.1, math.nan, math.inf, True, "24"):
+        with pytest.raises(ValueError, match="supply voltage"):
+            stage.set_supply_voltage(bad)  # type: ignore[arg-type]
+    assert stage.supply_voltage_v == 0.0  # a refused value changes nothing
