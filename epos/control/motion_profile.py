@@ -230,8 +230,12 @@ class Trajectory:
 
         stop_distance = u0 * u0 / (2.0 * d)
         if stop_distance >= remaining:
-            # Exactly on (or, by rounding, a hair past) the deceleration ramp: brake to the target.
+            # Exactly on (or, by rounding, a hair past) the deceleration ramp: brake to the target. A hair past
+            # means at most the 1e-12 absolute slack above: brake with d then (never harder than the profile
+            # allows) and end that hair beyond, where the final sample snaps to the target.
             d_used = u0 * u0 / (2.0 * remaining) if remaining > 0.0 else d
+            if d_used > d * (1.0 + _STOP_DISTANCE_SLACK):
+                d_used = d
             segments.append(_Segment(t, u0 / d_used, p, v, 0.0, sin2))
             return cls(segments, position, target, 0.0)
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from epos.control.motion_profile import ProfileShape, Trajectory, effective_acceleration, ramp_duration_s
@@ -108,6 +108,9 @@ def test_hold_stays_put() -> None:
 
 
 @settings(max_examples=150, deadline=None)
+# Found by hypothesis: a start a hair from the target with a tiny speed once asked 1e41 of deceleration.
+@example(start=-2.0987439469289097e-67, velocity=2.1571701965187951e-13, target=0.0, max_velocity=1.0,
+         acceleration=1.0, deceleration=1.0, sin2=False)
 @given(
     start=st.floats(-100, 100),
     velocity=st.floats(-30, 30),
