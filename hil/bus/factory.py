@@ -262,7 +262,7 @@ class RemoteServerThread:
         if not allow_external and not is_loopback_host(host):
             raise ValueError(
                 f"refusing to serve CAN on non-loopback host {host!r} without allow_external "
-                "(the server has no authentication)"
+                "(--allow-external on the command line; the server has no authentication)"
             )
         if not 0 <= port <= 65535:
             raise ValueError(f"port must be 0..65535, got {port}")

@@ -85,8 +85,12 @@ def demo(
         print(f"epos-hil demo: {scenario.title}", file=stream, flush=True)
         print(f"  from {scenario.source}; lockstep, {scenario.n_joints} emulated EPOS2 (nodes "
               f"{', '.join(map(str, scenario.drives.nodes))}) and a python canopen host in one process", file=stream, flush=True)
-    result = run_lockstep(scenario, duration_s=duration_s, progress=bar)
-    files = write_report(result, out_dir, plots=plots)
+    folder = Path(out_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    # The trace is streamed into the folder during the run (a killed run keeps it); the report rewrites it whole.
+    streamed = folder / "trace.log" if ".log" in scenario.bus.trace else None
+    result = run_lockstep(scenario, duration_s=duration_s, progress=bar, stream_trace=streamed)
+    files = write_report(result, folder, plots=plots)
     print(summary_text(result), file=stream)
     print(f"report: {Path(out_dir)} ({', '.join(p.name for p in files)})", file=stream, flush=True)
     return result, files
@@ -222,13 +226,16 @@ def host(
     record = None
     try:
         network = network_on_bus(bus)
-        nodes = add_epos2_nodes(network, scenario.drives.nodes)
+        # SYNC-stepped, the emulator answers an SDO request after the cycle it is running (slow machines, the
+        # CI's emulated VM): wait longer than canopen's 0.3 s.
+        nodes = add_epos2_nodes(network, scenario.drives.nodes, sdo_timeout_s=10.0 if time_mode == "sync" else None)
         for node in nodes:
             write_current_gains(node, scenario.drives.current_gains)
         stepped = _SteppedClock() if time_mode == "sync" else None
         controller = CyclicController(
             network, nodes, side.law, side.trajectory, side.coupling, period_us=scenario.host.period_us,
             motors=side.motor, layout=STANDARD_LAYOUTS[scenario.host.pdo_layout],
+            velocity_window=scenario.host.velocity_window,
             current_limits_ma=scenario.host.current_limit_ma,
             tx_timeout_s=2.0 if stepped is not None else None,
             clock=None if stepped is None else stepped.clock, sleep=None if stepped is None else stepped.sleep,

@@ -51,7 +51,11 @@ def summary_text(result: RunResult) -> str:
             f"peak current {m['peak_current_a']:.2f} A, peak voltage {m['peak_voltage_v']:.1f} V"
         )
     if "patient_force_y_peak_n" in m:
-        lines.append(f"  patient's peak y force {m['patient_force_y_peak_n']:.4f} N, eq. 95 bound {m['eq95_bound_n']:.4f} N")
+        lines.append(
+            f"  patient's y force at the motion's frequency: amplitude {m['patient_force_y_amplitude_n']:.4f} N over "
+            f"the first period (eq. 95: {m['eq95_bound_n']:.4f} N), {m['patient_force_y_amplitude_run_n']:.4f} N over "
+            f"the run; peak {m['patient_force_y_peak_n']:.4f} N"
+        )
     for key in ("ise", "iae", "itse", "itae"):
         if f"{key}_1" in m:
             lines.append(f"  {key.upper()}: " + ", ".join(f"q{j} {m[f'{key}_{j}']:.5g}" for j in (1, 2, 3)))

@@ -20,6 +20,7 @@ side, for the report), the CAN trace in bus order, the medium's statistics and i
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -43,6 +44,8 @@ __all__ = ["Check", "RunResult", "joint_error_metrics", "run_lockstep"]
 
 Array = NDArray[np.float64]
 
+#: The patient's hand (a stiff spring-damper) settles on the imposed motion within this time after release.
+PATIENT_SETTLE_S = 0.1
 #: Window of the bus-load profile in the report.
 LOAD_WINDOW_US = 10_000
 
@@ -137,6 +140,7 @@ def run_lockstep(
     *,
     duration_s: float | None = None,
     progress: Callable[[int, int], None] | None = None,
+    stream_trace: str | os.PathLike[str] | None = None,
 ) -> RunResult:
     """Run ``scenario`` (or its first ``duration_s``) in lockstep and evaluate its checks.
 
@@ -147,6 +151,9 @@ def run_lockstep(
         Shorten (or lengthen) the run; ``scenario.duration_s`` by default.
     progress : callable, optional
         ``progress(done, total)`` after each cycle.
+    stream_trace : path, optional
+        Also write the CAN trace there (``.log`` or ``.asc``) frame by frame during the run, so that a run
+        killed half-way leaves the trace up to that moment (``hil.recorder.TraceRecorder``).
 
     Returns
     -------
@@ -159,7 +166,7 @@ def run_lockstep(
     medium = _medium(scenario)
     scheduler = machine.cosim.make_scheduler(medium=medium)
     network = LockstepNetwork(scheduler)
-    recorder = TraceRecorder()
+    recorder = TraceRecorder(stream_to=stream_trace)
     network.taps.append(recorder)
     duration = scenario.duration_s if duration_s is None else float(duration_s)
     total = max(1, round(duration * 1e6 / scenario.host.period_us))
@@ -176,6 +183,7 @@ def run_lockstep(
         controller = CyclicController(
             network, nodes, host.law, host.trajectory, host.coupling, period_us=scenario.host.period_us,
             motors=host.motor, current_limits_ma=scenario.host.current_limit_ma, layout=STANDARD_LAYOUTS[scenario.host.pdo_layout],
+            velocity_window=scenario.host.velocity_window,
         )  # fmt: skip
         controller.configure(home_q=host.home_q)
         if scenario.system == "rrr" and hasattr(host.law, "start"):
@@ -212,6 +220,7 @@ def run_lockstep(
                 error = f"shutdown failed: {type(exc).__name__}: {exc}"
     finally:
         network.disconnect()
+        recorder.close()
     wall = time.perf_counter() - wall_start
     record = controller.record if controller is not None and controller.record is not None else ControllerRecord.empty(0, 3, 3)
     rows = min(len(record), sampler.rows)
@@ -310,21 +319,42 @@ def _evaluate(result: RunResult, machine: Machine, host: HostSide) -> None:
         )  # fmt: skip
     if s.patient is not None and result.patient_force_n is not None:
         gains = impedance_gains(s)
-        q_home = machine.q0
-        m_yy = float(host.law.mass_at(q_home, axis=1))
+        # Eq. 95's M_yy is the (host's) platform mass at home, the pose the impedance is designed about.
+        m_yy = float(host.law.mass_at(host.model.base_plant.home_configuration(), axis=1))
         bound = _eq95(m_yy, s.patient.amplitude_m, s.patient.omega_rad_s, gains.kp[1], gains.kv[1])
-        # The first period of the sine carries the start transient of the hand; judge the steady part.
-        settle = 2.0 * math.pi / s.patient.omega_rad_s
-        window = result.t_s >= settle
-        peak = float(np.abs(result.patient_force_n[window, 1]).max()) if window.any() else math.nan
+        # Eq. 95 is the amplitude of the sinusoidal force the motion needs, with the platform's mass M_yy at
+        # home. Fit F_y = a cos(w t) + b sin(w t) + c over the first period of the motion after the hand's start
+        # transient (its spring-damper settles in ~50 ms; 0.1 s is kept): the x stroke has then moved the
+        # platform by under 0.07 m. Later periods, further along x where M_yy differs, are reported over the
+        # whole run; the peak includes the short force spikes at each reversal of the arms, where the gears'
+        # efficiency switches with the power flow (docs/scenarios.md).
+        w = s.patient.omega_rad_s
+        t_all = result.t_s
+        force_all = result.patient_force_n[:, 1]
+        amplitude = amplitude_run = peak = math.nan
+
+        def fit(mask: NDArray[np.bool_]) -> tuple[float, float]:
+            t = t_all[mask]
+            basis = np.column_stack([np.cos(w * t), np.sin(w * t), np.ones_like(t)])
+            coef, *_ = np.linalg.lstsq(basis, force_all[mask], rcond=None)
+            return float(math.hypot(coef[0], coef[1])), float(np.std(force_all[mask] - basis @ coef))
+
+        first = (t_all >= PATIENT_SETTLE_S) & (t_all <= PATIENT_SETTLE_S + 2.0 * math.pi / w)
+        if t_all.size and t_all[-1] >= PATIENT_SETTLE_S + 2.0 * math.pi / w - 1e-9:
+            amplitude, residual = fit(first)
+            m["patient_force_y_residual_rms_n"] = residual
+            amplitude_run, _ = fit(t_all >= PATIENT_SETTLE_S)
+            peak = float(np.abs(force_all[t_all >= PATIENT_SETTLE_S]).max())
+        m["patient_force_y_amplitude_n"] = amplitude
+        m["patient_force_y_amplitude_run_n"] = amplitude_run
         m["patient_force_y_peak_n"] = peak
         m["eq95_bound_n"] = bound
         if c.force_bound_rtol is not None:
-            rel = abs(peak - bound) / bound
+            rel = abs(amplitude - bound) / bound
             result.checks.append(
                 Check("eq. 95 force bound", rel, c.force_bound_rtol, bool(rel <= c.force_bound_rtol),
-                      f"patient's peak y force {peak:.4f} N against eq. 95's {bound:.4f} N "
-                      f"({rel * 100:.2f} %, bound {c.force_bound_rtol * 100:g} %)")
+                      f"patient's y force at {w:g} rad/s over the first period: amplitude {amplitude:.4f} N against "
+                      f"eq. 95's {bound:.4f} N ({rel * 100:.2f} %, bound {c.force_bound_rtol * 100:g} %)")
             )  # fmt: skip
     late = int(m["late_cycles"])
     result.checks.append(

@@ -225,6 +225,8 @@ class HostSection:
     speed_limit_rpm: float | None = None
     #: ``hil.host.epos2.STANDARD_LAYOUTS`` name of the cyclic PDO layout.
     pdo_layout: str = "current-mode-compact"
+    #: Speeds from 0x606C (1) or from the positions of the last N SYNCs (``CyclicController.velocity_window``).
+    velocity_window: int = 1
 
 
 @dataclass(frozen=True)
@@ -365,6 +367,7 @@ def _parse(tables: Mapping[str, Any], source: str, default_name: str) -> Scenari
     law = h.string("law", choices=LAWS[system])
     period_us = h.integer("period_us", 1000, minimum=100)
     pdo_layout = h.string("pdo_layout", "current-mode-compact", choices=("current-mode-compact", "current-mode-sync"))
+    velocity_window = h.integer("velocity_window", 1, minimum=1, maximum=1000)
     if period_us % 100:
         raise ScenarioError(f"host.period_us must be a whole number of 100 us ticks, got {period_us}")
     gains = h.table("gains")
@@ -401,6 +404,7 @@ def _parse(tables: Mapping[str, Any], source: str, default_name: str) -> Scenari
     host = HostSection(
         law=law, period_us=period_us, gains=gain_values, model_scale=model_scale, friction_viscous=friction,
         current_limit_ma=current_limit, speed_limit_rpm=speed_limit, pdo_layout=pdo_layout,
+        velocity_window=velocity_window,
     )  # fmt: skip
     h.done()
 
