@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 import operator
 import threading
+from array import array
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Final, Protocol, runtime_checkable
@@ -49,7 +50,7 @@ from epos.drive import TICK_US
 from epos.frames import NMT_COB_ID, NMT_ERROR_CONTROL_BASE, SDO_RX_BASE, CanFrame
 from epos.motor.dc_motor import MotorParameters
 from plant.base import Plant, PlantError, SingularityError
-from plant.integrators import INTEGRATORS
+from plant.integrators import FLOAT_INTEGRATORS, INTEGRATORS, midpoint_step
 from plant.transmission import (
     SEED003_GEAR_EFFICIENCY,
     SEED003_GEAR_RATIO,
@@ -65,7 +66,9 @@ if TYPE_CHECKING:
     from .bus.adapter import BusABC  # python-can stays at the bus edge (imported when serving a bus)
 
 __all__ = [
+    "DEFAULT_INTEGRATOR",
     "DEFAULT_PLANT_STEP_US",
+    "COSIM_INTEGRATORS",
     "CoSimulation",
     "CoSimulationError",
     "CoupledDrivePort",
@@ -84,6 +87,16 @@ Matrix = NDArray[np.float64]
 #: 1 mA), transients included; at 200 us the mean current at a motion onset is off by 1.2-1.8 mA
 #: (docs/cosim.md, "The plant step").
 DEFAULT_PLANT_STEP_US: Final = TICK_US
+
+#: The plant's fixed-step scheme: the explicit midpoint rule (second order, two derivative evaluations per step).
+#: At the default step its results differ from RK4's (four evaluations) by at most 2.5e-5 qc, 8e-6 rpm and 7e-6 mA:
+#: under a hundredth of every resolution bound and at most a tenth of the co-simulation's own error against
+#: solve_ivp, which the coupling sets (docs/cosim.md, "The scheme"); a first-order scheme (semi-implicit Euler)
+#: does not keep the positions within 0.01 qc.
+DEFAULT_INTEGRATOR: Final = "midpoint"
+
+#: The schemes :class:`CoSimulation` accepts: :data:`plant.integrators.INTEGRATORS` and the midpoint rule.
+COSIM_INTEGRATORS: Final = {**INTEGRATORS, "midpoint": midpoint_step}
 
 _TICK_S: Final = TICK_US * 1e-6
 _SYNC_COB_ID_DEFAULT: Final = 0x080
@@ -227,6 +240,15 @@ class CoupledPlant(Plant):
         leads = np.array([t.joint_velocity(1.0) for t in coupling.transmissions])
         self._damping: Vector = friction / leads**2
         self._has_damping = bool(np.any(self._damping != 0.0))
+        self._reflected_diag: tuple[float, ...] = tuple(np.diag(self._reflected).tolist())
+        self._damping_floats: tuple[float, ...] = tuple(self._damping.tolist())
+        # The float path (forward_dynamics_floats): the plant's own straight-line terms where it has them.
+        own = getattr(type(plant), "mass_and_bias_floats", None)
+        self._float_terms: Callable[[Sequence[float], Sequence[float]], tuple[Any, Sequence[float]]]
+        if own is not None and own is not Plant.mass_and_bias_floats:
+            self._float_terms = plant.mass_and_bias_floats
+        else:
+            self._float_terms = self._float_terms_from_arrays
         # One evaluation of the plant gives M, c and g together where the model offers it.
         self._terms: Callable[[Vector, Vector], tuple[Matrix, Vector]]
         if callable(getattr(plant, "dynamics_terms", None)):
@@ -283,6 +305,63 @@ class CoupledPlant(Plant):
         plant = self._plant
         return plant.mass_matrix(q), plant.coriolis(q, qd) + plant.gravity(q)
 
+    def _float_terms_from_arrays(self, q: Sequence[float], qd: Sequence[float]) -> tuple[Any, Sequence[float]]:
+        mass, bias = self._terms(np.array(q, dtype=float), np.array(qd, dtype=float))
+        return np.asarray(mass, dtype=float).tolist(), np.asarray(bias, dtype=float).tolist()
+
+    def forward_dynamics_floats(
+        self, q: Sequence[float], qd: Sequence[float], tau: Sequence[float], f_ext: Vector | None = None
+    ) -> list[float]:
+        """:meth:`forward_dynamics` on Python floats, for a fixed-step loop (no input validation).
+
+        ``M + J_r`` is factored as ``L D L^T`` (symmetric positive definite); equal to :meth:`forward_dynamics`
+        to rounding.
+
+        Raises
+        ------
+        SingularityError
+            If ``M + J_r`` is not positive definite (or not finite).
+        PlantError
+            As the plant's dynamics.
+        """
+        mass, bias = self._float_terms(q, qd)
+        reflected = self._reflected_diag
+        if self._has_damping:
+            rhs = [t - b - d * v for t, b, d, v in zip(tau, bias, self._damping_floats, qd)]
+        else:
+            rhs = [t - b for t, b in zip(tau, bias)]
+        if f_ext is not None:
+            jt_f = (self._plant.jacobian(np.array(q, dtype=float)).T @ np.asarray(f_ext, dtype=float)).tolist()
+            rhs = [r + e for r, e in zip(rhs, jt_f)]
+        if self.n_joints == 3:
+            (a00, a01, a02), (_, a11, a12), (_, _, a22) = mass
+            a00 += reflected[0]
+            a11 += reflected[1]
+            a22 += reflected[2]
+            # L D L^T by hand; "not d > 0" also rejects NaN.
+            d0 = a00
+            if not d0 > 0.0:
+                raise SingularityError(f"the coupled mass matrix is not positive definite at q = {list(q)}")
+            l10 = a01 / d0
+            l20 = a02 / d0
+            d1 = a11 - l10 * a01
+            if not d1 > 0.0:
+                raise SingularityError(f"the coupled mass matrix is not positive definite at q = {list(q)}")
+            l21 = (a12 - l20 * a01) / d1
+            d2 = a22 - l20 * a02 - l21 * l21 * d1
+            if not d2 > 0.0:
+                raise SingularityError(f"the coupled mass matrix is not positive definite at q = {list(q)}")
+            r0, r1, r2 = rhs
+            y1 = r1 - l10 * r0
+            x2 = (r2 - l20 * r0 - l21 * y1) / d2
+            x1 = y1 / d1 - l21 * x2
+            x0 = r0 / d0 - l10 * x1 - l20 * x2
+            return [x0, x1, x2]
+        full = [list(row) for row in mass]
+        for i, j in enumerate(reflected):
+            full[i][i] += j
+        return _cholesky_solve_floats(full, rhs, q)
+
     def mass_and_bias(self, q: Vector, qd: Vector) -> tuple[Matrix, Vector]:
         """``M(q) + J_r`` and ``c(q, qd) + g(q) + D qd`` from one evaluation of the plant where it can."""
         mass, bias = self._terms(q, qd)
@@ -327,6 +406,28 @@ class CoupledPlant(Plant):
         return tau
 
 
+def _cholesky_solve_floats(m: list[list[float]], b: list[float], q: Sequence[float]) -> list[float]:
+    """``m^-1 b`` for a small symmetric positive-definite ``m`` on Python floats (``m = L L^T``)."""
+    n = len(b)
+    low = [[0.0] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i + 1):
+            acc = m[i][j] - sum(low[i][k] * low[j][k] for k in range(j))
+            if i == j:
+                if not acc > 0.0:
+                    raise SingularityError(f"the coupled mass matrix is not positive definite at q = {list(q)}")
+                low[i][i] = math.sqrt(acc)
+            else:
+                low[i][j] = acc / low[j][j]
+    y = [0.0] * n
+    for i in range(n):
+        y[i] = (b[i] - sum(low[i][k] * y[k] for k in range(i))) / low[i][i]
+    x = [0.0] * n
+    for i in range(n - 1, -1, -1):
+        x[i] = (y[i] - sum(low[k][i] * x[k] for k in range(i + 1, n))) / low[i][i]
+    return x
+
+
 # -- the record -------------------------------------------------------------------------------------------------
 
 
@@ -359,30 +460,23 @@ class JointHistory:
 
 
 class _Recorder:
-    """Rows of floats in a numpy buffer that doubles when full."""
+    """Rows of floats appended to compact ``array`` buffers (8 bytes a value, no per-row numpy call)."""
 
     def __init__(self, width: int) -> None:
-        self._rows = np.empty((1024, width))
-        self._times = np.empty(1024, dtype=np.int64)
-        self._count = 0
+        self._width = width
+        self._rows = array("d")
+        self._times = array("q")
 
-    def append(self, t_us: int, *parts: Vector) -> None:
-        count = self._count
-        if count == self._times.shape[0]:
-            self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
-            self._times = np.concatenate([self._times, np.empty_like(self._times)])
-        self._times[count] = t_us
-        row = self._rows[count]
-        start = 0
+    def append(self, t_us: int, *parts: Sequence[float]) -> None:
+        self._times.append(t_us)
+        rows = self._rows
         for part in parts:
-            row[start : start + part.shape[0]] = part
-            start += part.shape[0]
-        self._count = count + 1
+            rows.extend(part)
 
     def history(self, n: int) -> JointHistory:
-        rows = self._rows[: self._count].copy()
+        rows = np.array(self._rows, dtype=float).reshape(-1, self._width)
         return JointHistory(
-            t_us=self._times[: self._count].copy(),
+            t_us=np.array(self._times, dtype=np.int64),
             q=rows[:, :n],
             qd=rows[:, n : 2 * n],
             motor_torque_nm=rows[:, 2 * n : 3 * n],
@@ -450,8 +544,8 @@ class CoSimulation:
         ``qd0`` to rest.
     plant_step_us : int, default DEFAULT_PLANT_STEP_US (100 us)
         Fixed plant step ``h``, a whole number of 100 us ticks.
-    integrator : str, default "rk4"
-        A key of :data:`plant.integrators.INTEGRATORS`.
+    integrator : str, default DEFAULT_INTEGRATOR ("midpoint")
+        A key of :data:`COSIM_INTEGRATORS`: ``"midpoint"``, ``"rk4"``, ``"semi-implicit-euler"``.
     clamped : bool, default False
         Start with the mechanism held (:meth:`clamp`).
     record : bool, default True
@@ -498,7 +592,7 @@ class CoSimulation:
         q0: ArrayLike | None = None,
         qd0: ArrayLike | None = None,
         plant_step_us: int = DEFAULT_PLANT_STEP_US,
-        integrator: str = "rk4",
+        integrator: str = DEFAULT_INTEGRATOR,
         clamped: bool = False,
         record: bool = True,
         external_force: Callable[[float, Vector], ArrayLike] | None = None,
@@ -515,8 +609,8 @@ class CoSimulation:
         step = check_whole_ticks("plant_step_us", plant_step_us, TICK_US)
         if step == 0:
             raise ValueError("plant_step_us must be at least one 100 us tick")
-        if integrator not in INTEGRATORS:
-            raise ValueError(f"unknown integrator {integrator!r}; known: {', '.join(sorted(INTEGRATORS))}")
+        if integrator not in COSIM_INTEGRATORS:
+            raise ValueError(f"unknown integrator {integrator!r}; known: {', '.join(sorted(COSIM_INTEGRATORS))}")
         if q0 is None:
             home = getattr(plant, "home_configuration", None)
             if not callable(home):
@@ -542,24 +636,28 @@ class CoSimulation:
         self.plant_step_us: int = step
         self.integrator = integrator
         self.external_force = external_force
-        self._step_fn = INTEGRATORS[integrator]
+        self._step_fn = COSIM_INTEGRATORS[integrator]
+        # The same scheme on lists of floats (same operations, same order): the per-tick path.
+        self._float_step_fn = FLOAT_INTEGRATORS.get(integrator)
         self._n = n
         self._ticks_per_step = step // TICK_US
         self._step_s = step * 1e-6
-        self._x: Vector = np.concatenate([q_init, qd_init])
+        # The state and the shafts' prediction are kept as lists of Python floats: at 10 kHz, numpy's per-call
+        # overhead on 3-vectors costs more than the arithmetic. The properties below hand out arrays.
+        self._x: list[float] = q_init.tolist() + qd_init.tolist()
         self._clamped = bool(clamped)
         self._release_us: int | None = None  # the time of release(): plant steps starting before it stay held
         if self._clamped:
-            self._x[n:] = 0.0
-        theta, omega = coupling.motor_state(self._x)
-        self._theta: Vector = theta
-        self._omega: Vector = omega
+            self._x[n:] = [0.0] * n
+        theta, omega = coupling.motor_state_floats(self._x[:n], self._x[n:])
+        self._theta: list[float] = theta
+        self._omega: list[float] = omega
         for drive, angle, speed in zip(items, theta, omega):
-            drive.attach_shaft(float(angle), float(speed))
-        self._torque_sum = np.zeros(n)
-        self._alpha: Vector = np.zeros(n)
+            drive.attach_shaft(angle, speed)
+        self._torque_sum: list[float] = [0.0] * n
+        self._alpha: list[float] = [0.0] * n
         self._ticks_in_step = 0
-        self._motor_torque: Vector = np.zeros(n)
+        self._motor_torque: list[float] = [0.0] * n
         self._f_ext: Vector | None = None
         self._next_tick_us = 0
         self._frames: list[list[CanFrame]] = [[] for _ in items]
@@ -577,22 +675,22 @@ class CoSimulation:
     @property
     def state(self) -> Vector:
         """The plant state ``x = [q, qd]`` at ``now_us`` as of the last plant step (a copy)."""
-        return self._x.copy()
+        return np.array(self._x)
 
     @property
     def q(self) -> Vector:
         """Joint positions (a copy)."""
-        return self._x[: self._n].copy()
+        return np.array(self._x[: self._n])
 
     @property
     def qd(self) -> Vector:
         """Joint velocities (a copy)."""
-        return self._x[self._n :].copy()
+        return np.array(self._x[self._n :])
 
     @property
     def motor_torques_nm(self) -> Vector:
         """The motor torques of the last plant step (a copy)."""
-        return self._motor_torque.copy()
+        return np.array(self._motor_torque)
 
     @property
     def clamped(self) -> bool:
@@ -606,13 +704,14 @@ class CoSimulation:
         rest and their torques go into the fixture. Use it to configure drives without the mechanism
         falling, then :meth:`release` it.
         """
+        n = self._n
         self._clamped = True
         self._release_us = None
-        self._x[self._n :] = 0.0
-        self._theta, self._omega = self.coupling.motor_state(self._x)
-        self._alpha = np.zeros(self._n)
+        self._x[n:] = [0.0] * n
+        self._theta, self._omega = self.coupling.motor_state_floats(self._x[:n], self._x[n:])
+        self._alpha = [0.0] * n
         self._ticks_in_step = 0
-        self._torque_sum[:] = 0.0
+        self._torque_sum[:] = [0.0] * n
 
     def release(self) -> None:
         """Let the plant move again from the held state, from the next plant-step boundary on.
@@ -706,24 +805,33 @@ class CoSimulation:
         k = self._ticks_in_step
         if k == self._ticks_per_step:
             self._ticks_in_step = k = 0
-            motor_torque = torque_sum / self._ticks_per_step
-            torque_sum[:] = 0.0
+            per_step = self._ticks_per_step
+            motor_torque = [v / per_step for v in torque_sum]
+            torque_sum[:] = [0.0] * self._n
             omega_before = self._omega
             self._plant_step(t_us + TICK_US - self.plant_step_us, motor_torque)
-            self._theta, self._omega = self.coupling.motor_state(self._x)
+            n = self._n
+            x = self._x
+            self._theta, self._omega = self.coupling.motor_state_floats(x[:n], x[n:])
             # The shafts' mean acceleration over the step just taken predicts the next ticks' speeds.
-            self._alpha = (self._omega - omega_before) / self._step_s
+            step_s = self._step_s
+            self._alpha = [(w - w0) / step_s for w, w0 in zip(self._omega, omega_before)]
         # 3. the shafts at t + T (k ticks into the plant step), then the rest of each drive's tick. The speed
         # handed over is the one the winding holds over the next tick: the predicted mean over that tick.
         elapsed_s = k * _TICK_S
-        alpha = self._alpha
-        theta = self._theta + (self._omega + 0.5 * alpha * elapsed_s) * elapsed_s
-        omega = self._omega + alpha * (elapsed_s + 0.5 * _TICK_S)
-        for i, drive in enumerate(drives):
-            drive.set_shaft_state(float(theta[i]), float(omega[i]))
+        ahead_s = elapsed_s + 0.5 * _TICK_S
+        for drive, theta, omega, alpha, produced_at in zip(drives, self._theta, self._omega, self._alpha, frames):
+            drive.set_shaft_state(theta + (omega + 0.5 * alpha * elapsed_s) * elapsed_s, omega + alpha * ahead_s)
             produced = drive.finish_tick()
             if produced:
-                frames[i].extend(produced)
+                produced_at.extend(produced)
+
+    def _derivatives_floats(self, t_s: float, x: list[float], motor_torque: Sequence[float]) -> list[float]:
+        """:meth:`_derivatives` on lists of floats (the per-tick path)."""
+        n = self._n
+        q, qd = x[:n], x[n:]
+        tau = self.coupling.joint_torques_floats(motor_torque, qd)
+        return qd + self.plant.forward_dynamics_floats(q, qd, tau, self._f_ext)
 
     def _derivatives(self, t_s: float, x: Vector, motor_torque: Vector) -> Vector:
         """``[qd, qdd]`` with the motor torques held: the transmissions act at this evaluation's speeds."""
@@ -732,23 +840,27 @@ class CoSimulation:
         tau = self.coupling.joint_torques(motor_torque, qd)
         return np.concatenate([qd, self.plant.forward_dynamics(q, qd, tau, self._f_ext)])
 
-    def _plant_step(self, start_us: int, motor_torque: Vector) -> None:
+    def _plant_step(self, start_us: int, motor_torque: list[float]) -> None:
         n = self._n
         x = self._x
         end_us = start_us + self.plant_step_us
         self._motor_torque = motor_torque
-        joint_torque = self.coupling.joint_torques(motor_torque, x[n:])
+        joint_torque = self.coupling.joint_torques_floats(motor_torque, x[n:])
         if self._release_us is not None and start_us < self._release_us:
             pass  # released in the middle of this step: it ends held
         elif not self._clamped:
             t_s = start_us * 1e-6
             force = self.external_force
-            self._f_ext = None if force is None else np.asarray(force(t_s, x.copy()), dtype=float)
+            self._f_ext = None if force is None else np.asarray(force(t_s, np.array(x)), dtype=float)
             try:
-                x_new = self._step_fn(self._derivatives, t_s, x, motor_torque, self._step_s)
-                if not np.all(np.isfinite(x_new)):
+                if self._float_step_fn is not None:
+                    x_new = self._float_step_fn(self._derivatives_floats, t_s, x, motor_torque, self._step_s)
+                else:
+                    x_new = self._step_fn(self._derivatives, t_s, np.array(x), np.array(motor_torque), self._step_s).tolist()
+                # One sum first: any NaN or inf makes it non-finite (an overflowing sum is then checked).
+                if not math.isfinite(sum(x_new)) and not all(map(math.isfinite, x_new)):
                     raise PlantError(f"the state is not finite: {x_new}")
-                self.coupling.check_limits(x_new[:n])
+                self.coupling.check_limits_floats(x_new[:n])
             except PlantError as exc:
                 raise CoSimulationError(
                     f"plant step {start_us} -> {end_us} us from q = {x[:n]}, qd = {x[n:]} failed: {exc}"

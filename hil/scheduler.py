@@ -19,7 +19,17 @@ from typing import Final, NamedTuple, Protocol, TypeAlias, runtime_checkable
 
 from epos.frames import CanFrame
 
-__all__ = ["HOST", "Delivery", "DriveLike", "FrameSink", "Medium", "Scheduler", "Sender", "check_whole_ticks"]
+__all__ = [
+    "HOST",
+    "Delivery",
+    "DriveLike",
+    "FrameSink",
+    "Medium",
+    "Scheduler",
+    "Sender",
+    "check_whole_ticks",
+    "restamped",
+]
 
 #: Where the scheduler puts the frames the drives produce (the bus edge, a trace, a test's list).
 FrameSink = Callable[[CanFrame], None]
@@ -300,12 +310,14 @@ class Scheduler:
         drives = self.drives
         monitor = self.monitor
         # (a) deliver: the drives' own frames of the previous tick, then the outside frames.
-        echo, self._echo = self._echo, []
-        for sender, frame in echo:
-            stamped = _stamped(frame, t_us)
-            for index, drive in enumerate(drives):
-                if index != sender:
-                    drive.receive(stamped)
+        echo = self._echo
+        if echo:
+            self._echo = []
+            for sender, frame in echo:
+                stamped = _stamped(frame, t_us)
+                for index, drive in enumerate(drives):
+                    if index != sender:
+                        drive.receive(stamped)
         inbox = self._inbox
         while inbox:
             frame, origin = inbox.popleft()
@@ -319,23 +331,26 @@ class Scheduler:
                     drive.receive(stamped)
         # (b) advance in node-ID order; (c) send in the order produced.
         produced = self._advance_drives(t_us)
-        sink = self.sink
-        for _, frame in produced:
-            self._frames_out += 1
-            self._queued += 1
-            if monitor is not None:
-                monitor(frame)
-            if sink is not None:
-                sink(frame)
-        self._echo = produced
+        if produced:
+            sink = self.sink
+            for _, frame in produced:
+                self._frames_out += 1
+                self._queued += 1
+                if monitor is not None:
+                    monitor(frame)
+                if sink is not None:
+                    sink(frame)
+            self._echo = produced
         self._ticks += 1
         self._now_us = t_us + self.tick_us
 
     def _advance_drives(self, t_us: int) -> list[tuple[int, CanFrame]]:
         produced: list[tuple[int, CanFrame]] = []
         for index, drive in enumerate(self.drives):
-            for frame in drive.advance(t_us):
-                produced.append((index, _stamped(frame, t_us)))
+            frames = drive.advance(t_us)
+            if frames:  # most ticks produce nothing
+                for frame in frames:
+                    produced.append((index, _stamped(frame, t_us)))
         return produced
 
     def _step_timed(self, medium: Medium) -> None:
@@ -414,8 +429,27 @@ class Scheduler:
         }
 
 
+_CANFRAME_FIELDS: Final = ("can_id", "data", "rtr", "extended", "dlc", "timestamp_us", "error")
+
+
+def restamped(frame: CanFrame, t_us: int) -> CanFrame:
+    """A copy of ``frame`` with ``timestamp_us = t_us``: ``dataclasses.replace`` at a sixth of its cost.
+
+    ``CanFrame`` has no ``__post_init__``, so building it from its fields is what ``replace`` does; if its
+    fields ever change, this falls back to ``replace``.
+    """
+    if _FAST_RESTAMP:
+        return CanFrame(frame.can_id, frame.data, frame.rtr, frame.extended, frame.dlc, t_us, frame.error)
+    return dataclasses.replace(frame, timestamp_us=t_us)
+
+
+_FAST_RESTAMP: Final = (
+    tuple(f.name for f in dataclasses.fields(CanFrame)) == _CANFRAME_FIELDS and not hasattr(CanFrame, "__post_init__")
+)
+
+
 def _stamped(frame: CanFrame, t_us: int) -> CanFrame:
     """``frame`` with ``timestamp_us == t_us`` (the same object if it already has it)."""
     if frame.timestamp_us == t_us:
         return frame
-    return dataclasses.replace(frame, timestamp_us=t_us)
+    return restamped(frame, t_us)

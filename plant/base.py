@@ -19,12 +19,16 @@ Dynamics: ``M(q) qdd + c(q, qd) + g(q) = tau + J(q)^T f_ext`` with ``c = C(q, qd
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 Vector = NDArray[np.float64]
 Matrix = NDArray[np.float64]
+
+#: ``M(q)`` as a tuple of rows of Python floats (the fixed-step inner loop's form, :meth:`Plant.mass_and_bias_floats`).
+FloatRows = tuple[tuple[float, ...], ...]
 
 
 class PlantError(ValueError):
@@ -107,6 +111,38 @@ class Plant(ABC):
         if f_ext is not None:
             tau = tau - self.jacobian(q).T @ np.asarray(f_ext, dtype=float)
         return tau
+
+    def mass_and_bias_floats(self, q: Sequence[float], qd: Sequence[float]) -> tuple[FloatRows, tuple[float, ...]]:
+        """``M(q)`` (rows) and ``c(q, qd) + g(q)`` on Python floats, for a fixed-step integration loop.
+
+        A co-simulation evaluates the dynamics at every stage of every 100 us plant step; on 3 x 3 systems numpy's
+        per-call overhead costs more than the arithmetic, so the plants override this with straight-line
+        float code (the same model as :meth:`mass_matrix`, :meth:`coriolis` and :meth:`gravity`, equal to
+        rounding). This default converts the numpy terms.
+
+        Parameters
+        ----------
+        q, qd : sequence of float, length n
+            A configuration and its rates, already checked finite by the caller (no validation here).
+
+        Returns
+        -------
+        mass : tuple of n tuples of n floats
+            ``M(q)``, symmetric.
+        bias : tuple of n floats
+            ``c(q, qd) + g(q)``.
+
+        Raises
+        ------
+        PlantError
+            As the plant's dynamics do outside the workspace or at a singularity.
+        """
+        qv = np.array(q, dtype=float)
+        mass = self.mass_matrix(qv)
+        bias = self.coriolis(qv, np.array(qd, dtype=float)) + self.gravity(qv)
+        return tuple(tuple(row) for row in np.asarray(mass, dtype=float).tolist()), tuple(
+            np.asarray(bias, dtype=float).tolist()
+        )
 
     def derivatives(self, t_s: float, x: Vector, tau: Vector) -> Vector:
         """State derivative ``[qd, qdd]`` (``t_s`` unused: the plants are time-invariant)."""

@@ -40,6 +40,7 @@ eq. 47 reduces to ``r_gb = l1`` for any masses (the uniform upper arm of eq. 50 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -424,8 +425,16 @@ class DeltaRobot(Plant):
             raise ValueError(f"DeltaRobot: singularity_tol must be in (0, 1), got {singularity_tol!r}")
         self._p = params
         self._tol = singularity_tol
-        self._memo_key: tuple[Vec3, Vec3] | None = None
-        self._memo_value: tuple[Vec3, Mat3, Mat3] = ((0.0, 0.0, 0.0), _ZERO3, _ZERO3)
+        # (key, value) in one attribute: replaced in one assignment, so a reader in another thread never pairs
+        # a new key with an old value.
+        self._memo: tuple[tuple[Vec3, Vec3], tuple[Vec3, Mat3, Mat3]] | None = None
+        # The derived constants the kernels use at every evaluation, computed once (the parameters are frozen;
+        # the same expressions as the properties, so the same bits).
+        self._a = params.a_m
+        self._m_nt = params.m_nt_kg
+        self._i_b = params.i_b_kg_m2
+        self._arm = params.m_b_kg * params.r_gb_m
+        self._l2_cubed = params.l2_m**3
 
     @property
     def params(self) -> DeltaParameters:
@@ -444,7 +453,7 @@ class DeltaRobot(Plant):
 
     def _centres(self, q: Vec3) -> tuple[Mat3, Mat3, Mat3]:
         # C_i, dC_i/dtheta_i and d2C_i/dtheta_i^2 (rows).
-        l1, a = self._p.l1_m, self._p.a_m
+        l1, a = self._p.l1_m, self._a
         (r0x, r0y), (r1x, r1y), (r2x, r2y) = _RHO_XY_F
         c0, c1, c2 = math.cos(q[0]), math.cos(q[1]), math.cos(q[2])
         s0, s1, s2 = l1 * math.sin(q[0]), l1 * math.sin(q[1]), l1 * math.sin(q[2])
@@ -500,7 +509,7 @@ class DeltaRobot(Plant):
         # Eq. 4 written per leg from the sphere centres: with rho_i . p = r_i,
         # E_i = 2 l1 (A - r_i), F_i = 2 l1 p_z, G_i = |p|^2 - 2 A r_i + A^2 + l1^2 - l2^2
         # (the tests check these equal eq. 4 as printed, plant.delta_workspace.ik_coefficients).
-        l1, l2, a = self._p.l1_m, self._p.l2_m, self._p.a_m
+        l1, l2, a = self._p.l1_m, self._p.l2_m, self._a
         x, y, z = p
         f = 2.0 * l1 * z
         base = x * x + y * y + z * z + a * a + l1 * l1 - l2 * l2
@@ -549,7 +558,7 @@ class DeltaRobot(Plant):
 
     def _jx_inverse(self, jx: Mat3) -> Mat3:
         inv, det = _inverse3(jx)
-        l2_cubed = self._p.l2_m**3
+        l2_cubed = self._l2_cubed
         if abs(det) <= self._tol * l2_cubed:
             raise SingularityError(
                 f"parallel (type II) singularity: det J_x / l2^3 = {det / l2_cubed:.3e}, the forearms are "
@@ -578,11 +587,12 @@ class DeltaRobot(Plant):
         # A one-entry memo: a computed-torque controller and the plant it drives evaluate the model at the
         # same state one after the other. The result depends on (q, qd) only, so the memo changes no value.
         key = (q, qd)
-        if key == self._memo_key:
-            return self._memo_value
+        memo = self._memo
+        if memo is not None and memo[0] == key:
+            return memo[1]
         p, jac, inv, _, jx, dc, ddc = self._jacobian(q)
         value = (p, jac, _jacobian_dot(jac, inv, jx, dc, ddc, qd))
-        self._memo_key, self._memo_value = key, value
+        self._memo = (key, value)
         return value
 
     def jacobian_parts(self, q: ArrayLike) -> tuple[Vector, Matrix, Matrix]:
@@ -679,8 +689,7 @@ class DeltaRobot(Plant):
 
     def _terms(self, q: Vec3, qd: Vec3) -> tuple[Mat3, Vec3, Vec3, Mat3]:
         # M, c, g (as tuples) and J.
-        prm = self._p
-        m_nt, i_b, g0 = prm.m_nt_kg, prm.i_b_kg_m2, prm.g_m_s2
+        m_nt, i_b, g0 = self._m_nt, self._i_b, self._p.g_m_s2
         _, jac, jac_dot = self._jacobian_and_dot(q, qd)
         (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = jac
         m01 = m_nt * (j00 * j01 + j10 * j11 + j20 * j21)
@@ -697,7 +706,7 @@ class DeltaRobot(Plant):
             m_nt * (j01 * ax + j11 * ay + j21 * az),
             m_nt * (j02 * ax + j12 * ay + j22 * az),
         )
-        arm = prm.m_b_kg * prm.r_gb_m
+        arm = self._arm
         grav = (
             g0 * (m_nt * j20 - arm * math.cos(q[0])),
             g0 * (m_nt * j21 - arm * math.cos(q[1])),
@@ -724,6 +733,11 @@ class DeltaRobot(Plant):
         """
         mass, cor, grav, _ = self._terms(_vec3(q, "q"), _vec3(qd, "qd"))
         return np.array(mass), np.array(cor), np.array(grav)
+
+    def mass_and_bias_floats(self, q: Sequence[float], qd: Sequence[float]) -> tuple[Mat3, Vec3]:
+        """``M(q)`` and ``c(q, qd) + g(q)`` on Python floats (:meth:`Plant.mass_and_bias_floats`), no validation."""
+        mass, cor, grav, _ = self._terms((q[0], q[1], q[2]), (qd[0], qd[1], qd[2]))
+        return mass, (cor[0] + grav[0], cor[1] + grav[1], cor[2] + grav[2])
 
     def mass_matrix(self, q: ArrayLike) -> Matrix:
         """``M(q) = I_b 1 + m_nt J^T J`` (kg m^2), eq. 63; at least ``I_b`` in every direction."""

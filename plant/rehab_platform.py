@@ -52,13 +52,14 @@ import tomllib
 from dataclasses import dataclass, fields, replace
 from importlib import resources
 from pathlib import Path
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import lapack
 
-from plant.base import Matrix, Plant, SingularityError, Vector, WorkspaceError
+from plant.base import FloatRows, Matrix, Plant, SingularityError, Vector, WorkspaceError
 
 __all__ = [
     "ACTUATED",
@@ -104,6 +105,8 @@ _PARTITIONS = {
     for key, ind, dep in (("actuated", ACTUATED, _ACTUATED_DEPENDENT), ("task", TASK, _TASK_DEPENDENT))
 }
 _EYE3 = np.eye(3)
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
 
 #: The parameter file shipped with the package (``plant/params/rehab_platform.toml``).
 PARAMETERS_RESOURCE = "params/rehab_platform.toml"
@@ -329,7 +332,7 @@ class DynamicsTerms(NamedTuple):
 class _Pose(NamedTuple):
     """Every position-level quantity of one configuration (redundant coordinates and trigonometry)."""
 
-    q_full: Vector  # the 14 redundant coordinates, seed eq. 33
+    q_full: tuple[float, ...]  # the 14 redundant coordinates, seed eq. 33
     c1: float
     s1: float
     c2: float
@@ -443,6 +446,12 @@ class RehabPlatform(Plant):
                 0.0,  # alpha_2
             ]
         )
+        self._m_list: tuple[float, ...] = tuple(self._m_const.tolist())
+        self._memo: tuple[bytes, bytes, tuple[Any, ...]] | None = None  # _memoised_terms' last (q, qd, value)
+        self._k1 = (1.0 - self._s) * p.l1_m  # the rods' centres follow the arms' tips with weight 1 - S
+        # dV/dq_full (eq. 50) of z_p, of theta_i (times cos(theta_i)), of z_1 and z_2, of z_3.
+        g0 = p.g_m_s2
+        self._gravity_weights = (-g0 * p.mp_kg, -g0 * p.m1_kg * p.l1g_m, -g0 * p.m2_kg, -g0 * p.m3_kg)
 
     # -- parameters ---------------------------------------------------------------------------------------
 
@@ -517,8 +526,12 @@ class RehabPlatform(Plant):
 
     def _direct(self, q: Vector) -> Vector:
         """Direct kinematics without the validation of the input (eq. 10-14)."""
-        prm = self._p
         t1, t2, x = q.tolist()
+        return np.array(self._direct_floats(t1, t2, x))
+
+    def _direct_floats(self, t1: float, t2: float, x: float) -> tuple[float, float, float]:
+        """:meth:`_direct` on Python floats."""
+        prm = self._p
         r2 = prm.l2_m**2 - x * x
         if not r2 > 0.0:
             raise WorkspaceError(f"RehabPlatform: |x*| = {abs(x):.6g} m must be < l_2 = {prm.l2_m} m (eq. 10)")
@@ -529,15 +542,15 @@ class RehabPlatform(Plant):
         dy, dz = yc2 - yc1, zc2 - zc1
         dist2 = dy * dy + dz * dz
         if dist2 == 0.0:
-            raise SingularityError(f"RehabPlatform: joints {tuple(map(float, q))}: the rods' circles coincide")
+            raise SingularityError(f"RehabPlatform: joints {(t1, t2, x)}: the rods' circles coincide")
         arg = r2 / dist2 - 0.25
         if arg < 0.0:
             raise WorkspaceError(
-                f"RehabPlatform: joints {tuple(map(float, q))} put the arms' tips "
+                f"RehabPlatform: joints {(t1, t2, x)} put the arms' tips "
                 f"{math.sqrt(dist2):.6g} m apart, more than the rods reach (2 r = {2.0 * math.sqrt(r2):.6g} m)"
             )
         lam = prm.dk_root_sign * math.sqrt(arg)
-        return np.array([x, 0.5 * (yc1 + yc2) - lam * dz, 0.5 * (zc1 + zc2) + lam * dy])
+        return (x, 0.5 * (yc1 + yc2) - lam * dz, 0.5 * (zc1 + zc2) + lam * dy)
 
     def forward_kinematics(self, q: Vector) -> Vector:
         """Platform pose ``(x_p, y_p, z_p)`` (m) of the actuated joints ``q`` (eq. 10-14).
@@ -562,14 +575,22 @@ class RehabPlatform(Plant):
         """
         qv = _vector(q, "q")
         pose = self._pose(qv)
-        return pose.q_full[:3].copy()
+        return np.array(pose.q_full[:3])
 
     def _pose(self, q: Vector, platform: Vector | None = None) -> _Pose:
         """All redundant coordinates of ``q`` (eq. 22, 28-32), with the singularity checks of the linkage."""
-        prm = self._p
         t1, t2, x = q.tolist()
-        xyz = self._direct(q) if platform is None else platform
-        _, yp, zp = xyz.tolist()
+        return self._pose_floats(t1, t2, x, None if platform is None else platform.tolist())
+
+    def _pose_floats(
+        self, t1: float, t2: float, x: float, platform: Sequence[float] | None = None, full: bool = True
+    ) -> _Pose:
+        """:meth:`_pose` on Python floats (the platform pose is found by :meth:`_direct_floats` if not given).
+
+        ``full=False`` leaves ``q_full`` as the platform pose alone (what the dynamics need of it).
+        """
+        prm = self._p
+        _, yp, zp = self._direct_floats(t1, t2, x) if platform is None else platform
         c1, s1, c2, s2 = math.cos(t1), math.sin(t1), math.cos(t2), math.sin(t2)
         big_y1, big_y2, big_z = yp + self._a, yp - self._a, zp - prm.d_m - prm.h1_m
         v1 = (x, big_y1 - prm.l1_m * c1, big_z - prm.l1_m * s1)
@@ -583,7 +604,7 @@ class RehabPlatform(Plant):
         cross = (v1[1] * v2[2] - v1[2] * v2[1]) / (r_yz * r_yz)
         if abs(cross) < eps:
             raise SingularityError(
-                f"RehabPlatform: joints {tuple(map(float, q))}: the rods are parallel in the y z plane "
+                f"RehabPlatform: joints {(t1, t2, x)}: the rods are parallel in the y z plane "
                 f"(sine {cross:.3g}; parallel singularity, det J_x = 0 in eq. 17)"
             )
         cb = yp / prm.l3_m
@@ -599,23 +620,21 @@ class RehabPlatform(Plant):
         a1 = math.atan2(v1[2], v1[1])
         a2 = math.atan2(v2[2], v2[1])
         s = self._s
-        q_full = np.array(
-            [
-                x,
-                yp,
-                zp,
-                t1,
-                t2,
-                s * (yp - 0.5 * prm.l_m) + (1.0 - s) * (-0.5 * prm.b_m + prm.l1_m * c1),  # eq. 28
-                s * (zp - prm.d_m) + (1.0 - s) * (prm.h1_m + prm.l1_m * s1),
-                s * (yp + 0.5 * prm.l_m) + (1.0 - s) * (0.5 * prm.b_m + prm.l1_m * c2),  # eq. 29
-                s * (zp - prm.d_m) + (1.0 - s) * (prm.h1_m + prm.l1_m * s2),
-                math.atan2(sb, cb),  # eq. 31
-                prm.l3g_m * sb + prm.h2_m,
-                math.asin(sf),  # eq. 22
-                a1,
-                a2,
-            ]
+        q_full = (x, yp, zp) if not full else (
+            x,
+            yp,
+            zp,
+            t1,
+            t2,
+            s * (yp - 0.5 * prm.l_m) + (1.0 - s) * (-0.5 * prm.b_m + prm.l1_m * c1),  # eq. 28
+            s * (zp - prm.d_m) + (1.0 - s) * (prm.h1_m + prm.l1_m * s1),
+            s * (yp + 0.5 * prm.l_m) + (1.0 - s) * (0.5 * prm.b_m + prm.l1_m * c2),  # eq. 29
+            s * (zp - prm.d_m) + (1.0 - s) * (prm.h1_m + prm.l1_m * s2),
+            math.atan2(sb, cb),  # eq. 31
+            prm.l3g_m * sb + prm.h2_m,
+            math.asin(sf),  # eq. 22
+            a1,
+            a2,
         )
         return _Pose(
             q_full,
@@ -652,7 +671,7 @@ class RehabPlatform(Plant):
 
     def redundant_coordinates(self, q: Vector) -> Vector:
         """The 14 redundant coordinates of seed eq. 33 at the joints ``q``, in :data:`FULL_COORDINATES` order."""
-        return self._pose(_vector(q, "q")).q_full.copy()
+        return np.array(self._pose(_vector(q, "q")).q_full)
 
     def velocity_jacobians(self, q: Vector) -> tuple[Matrix, Matrix]:
         """The seed's ``J_x`` (eq. 17) and ``J_theta`` (eq. 18) at ``q``, with ``J_x X_dot + J_theta q_dot = 0``."""
@@ -790,12 +809,12 @@ class RehabPlatform(Plant):
             jac[row, col_t] = l1 * (sa * s_t + ca * c)
         return jac
 
-    def _convective(self, pose: _Pose, qd_full: Vector) -> Vector:
-        """``J_full_dot q_full_dot`` (the velocity-squared part of ``d^2 Phi / dt^2``), shape (11,)."""
+    def _convective(self, pose: _Pose, qd_full: Sequence[float]) -> list[float]:
+        """``J_full_dot q_full_dot`` (the velocity-squared part of ``d^2 Phi / dt^2``), 11 floats."""
         prm = self._p
         l1, s = prm.l1_m, self._s
-        xd, yd, zd, t1d, t2d, _, _, _, _, bd, _, fd, a1d, a2d = qd_full.tolist()  # floats: fast scalar arithmetic
-        out = np.empty(11)
+        xd, yd, zd, t1d, t2d, _, _, _, _, bd, _, fd, a1d, a2d = qd_full  # floats: fast scalar arithmetic
+        out = [0.0] * 11
         rods = []
         for c, sn, td, v in ((pose.c1, pose.s1, t1d, pose.v1), (pose.c2, pose.s2, t2d, pose.v2)):
             vyd = yd + l1 * sn * td
@@ -835,7 +854,7 @@ class RehabPlatform(Plant):
             raise SingularityError(f"RehabPlatform: J_e of the {partition} partition is singular (eq. 40)")
         b = np.concatenate((-x, _EYE3))[rows]  # eq. 58, rows back in q_full's order
         qd_full = b @ qd_ind  # eq. 60
-        gamma, info = lapack.dgetrs(lu, piv, self._convective(pose, qd_full))
+        gamma, info = lapack.dgetrs(lu, piv, np.array(self._convective(pose, qd_full.tolist())))
         # B_dot q#_dot (eq. 61-62): J_e q_dep_ddot = -J_d q#_ddot - J_full_dot q_full_dot
         w = np.zeros(14)
         w[dependent] = -gamma
@@ -856,91 +875,143 @@ class RehabPlatform(Plant):
         return 0.5 * (mass + mass.T), coriolis, gravity, b
 
     def _reduce_actuated(self, pose: _Pose, qd_ind: Vector) -> tuple[Matrix, Vector, Vector, Matrix]:
-        """:meth:`_reduce` for the actuated partition, applying ``J_e^-1`` by substitution.
+        """:meth:`_reduce` for the actuated partition by substitution (:meth:`_reduce_actuated_floats`), as arrays."""
+        t1d, t2d, xd = qd_ind.tolist()
+        mass, coriolis, gravity, b = self._reduce_actuated_floats(pose, t1d, t2d, xd, rows=True)
+        return np.array(mass), np.array(coriolis), np.array(gravity), np.array(b)
+
+    def _reduce_actuated_floats(
+        self, pose: _Pose, t1d: float, t2d: float, xd: float, rows: bool = False
+    ) -> tuple[FloatRows, tuple[float, float, float], tuple[float, float, float], FloatRows]:
+        """:meth:`_reduce` for the actuated partition, applying ``J_e^-1`` by substitution, on Python floats.
 
         With ``q# = (theta_1, theta_2, x_p)`` the matrix ``J_e`` of eq. 40 is block triangular: the two rod
         equations fix ``(y_p, z_p)`` through the 2 x 2 block of the rods' ``y z`` components; every other row
         then holds a single new dependent coordinate. Solving in that order gives ``B = [I; -J_e^-1 J_d]``
         and ``B_dot q#_dot = [0; -J_e^-1 J_full_dot q_full_dot]`` exactly as the LU solve of :meth:`_reduce`
-        does (the tests hold the two to rounding), at a third of the cost: this path runs at every
-        evaluation of the forward dynamics. Rows of ``B`` are in :data:`FULL_COORDINATES` order, columns
-        ``(theta_1, theta_2, x*)``.
+        does (the tests hold the two to rounding). This path runs at every evaluation of the forward
+        dynamics, so it is written out on Python floats (numpy's per-call overhead on 14 x 3 arrays costs
+        several times the arithmetic) and uses the structure of ``B``: with ``b_y``, ``b_z`` its rows of
+        ``y_p``, ``z_p`` and ``e_0``, ``e_1`` unit rows, the rods' centres are ``s b_y - k e_0`` ... (eq.
+        28-29), ``beta`` and ``z_3`` are multiples of ``b_y`` (eq. 31), ``x_p``, ``theta_i``, ``phi`` are
+        (multiples of) unit rows, so ``B^T M_full B`` collapses to a few outer products.
+
+        Returns ``(M, c, g, B)``: ``M`` as 3 rows; ``B`` as 14 rows in :data:`FULL_COORDINATES` order with
+        columns ``(theta_1, theta_2, x*)`` if ``rows`` is true, else empty.
         """
         prm = self._p
-        l1, s = prm.l1_m, self._s
-        x = pose.v1[0]
-        _, v1y, v1z = pose.v1
+        l1, s, k1 = prm.l1_m, self._s, self._k1
+        m = self._m_list
+        x, v1y, v1z = pose.v1
         _, v2y, v2z = pose.v2
         det = v1y * v2z - v1z * v2y
         if det == 0.0:
             raise SingularityError("RehabPlatform: the rods are parallel in the y z plane (J_e of eq. 40 singular)")
-        j1 = l1 * (pose.big_y1 * pose.s1 - pose.big_z * pose.c1)
-        j2 = l1 * (pose.big_y2 * pose.s2 - pose.big_z * pose.c2)
+        c1, s1, c2, s2 = pose.c1, pose.s1, pose.c2, pose.s2
+        cb, sb, cf, sf = pose.cb, pose.sb, pose.cf, pose.sf
+        ca1, sa1, ca2, sa2 = pose.ca1, pose.sa1, pose.ca2, pose.sa2
+        j1 = l1 * (pose.big_y1 * s1 - pose.big_z * c1)
+        j2 = l1 * (pose.big_y2 * s2 - pose.big_z * c2)
         # Rod equations (rows 1-2 of eq. 36): [v1y v1z; v2y v2z] (y_dot, z_dot) = -(j1 t1_dot + x x_dot, j2 t2_dot + x x_dot)
         inv = 1.0 / det
-        by = (-v2z * j1 * inv, v1z * j2 * inv, (-v2z + v1z) * x * inv)
-        bz = (v2y * j1 * inv, -v1y * j2 * inv, (v2y - v1y) * x * inv)
-        k1 = (1.0 - s) * l1
-        r_yz = prm.l2_m * pose.cf  # |v_i| in the y z plane: the alpha rows' own coefficient
-        beta_row = tuple(-c / (prm.l3_m * pose.sb) for c in by)
-        rows = [
+        by0, by1, by2 = -v2z * j1 * inv, v1z * j2 * inv, (-v2z + v1z) * x * inv
+        bz0, bz1, bz2 = v2y * j1 * inv, -v1y * j2 * inv, (v2y - v1y) * x * inv
+        r_yz = prm.l2_m * cf  # |v_i| in the y z plane: the alpha rows' own coefficient
+        kb = -1.0 / (prm.l3_m * sb)  # beta = kb y_p (eq. 31)
+        l3gcb = prm.l3g_m * cb  # z_3 = l3gcb beta
+        phi2 = -1.0 / r_yz  # phi = phi2 x_p (eq. 22)
+        own1 = l1 * (sa1 * s1 + ca1 * c1)
+        own2 = l1 * (sa2 * s2 + ca2 * c2)
+        a10, a11, a12 = (ca1 * bz0 - sa1 * by0 - own1) / r_yz, (ca1 * bz1 - sa1 * by1) / r_yz, (ca1 * bz2 - sa1 * by2) / r_yz
+        a20, a21, a22 = (ca2 * bz0 - sa2 * by0) / r_yz, (ca2 * bz1 - sa2 * by1 - own2) / r_yz, (ca2 * bz2 - sa2 * by2) / r_yz
+        # q_full_dot = B q#_dot (eq. 60): the rates the convective terms need.
+        yd = by0 * t1d + by1 * t2d + by2 * xd
+        zd = bz0 * t1d + bz1 * t2d + bz2 * xd
+        bd = kb * yd
+        fd = phi2 * xd
+        a1d = a10 * t1d + a11 * t2d + a12 * xd
+        a2d = a20 * t1d + a21 * t2d + a22 * xd
+        # J_full_dot q_full_dot (as _convective, written out).
+        v1yd = yd + l1 * s1 * t1d
+        v1zd = zd - l1 * c1 * t1d
+        v2yd = yd + l1 * s2 * t2d
+        v2zd = zd - l1 * c2 * t2d
+        t1d2, t2d2 = t1d * t1d, t2d * t2d
+        xd2 = xd * xd
+        g0 = xd2 + v1yd * v1yd + v1zd * v1zd + l1 * t1d2 * (v1y * c1 + v1z * s1)
+        g1 = xd2 + v2yd * v2yd + v2zd * v2zd + l1 * t2d2 * (v2y * c2 + v2z * s2)
+        g9 = a1d * a1d * (ca1 * v1z - sa1 * v1y) + 2.0 * a1d * (ca1 * v1yd + sa1 * v1zd) + l1 * t1d2 * (sa1 * c1 - ca1 * s1)
+        g10 = a2d * a2d * (ca2 * v2z - sa2 * v2y) + 2.0 * a2d * (ca2 * v2yd + sa2 * v2zd) + l1 * t2d2 * (sa2 * c2 - ca2 * s2)
+        # The same substitution with the right-hand side -J_full_dot q_full_dot: w = B_dot q#_dot, then M_full w
+        # plus M_full_dot q_full_dot (eq. 55) and -dT/dq_full (the phi entry of eq. 56).
+        wy = (v1z * g1 - v2z * g0) * inv
+        wz = (v2y * g0 - v1y * g1) * inv
+        wb = (-cb * bd * bd - wy / prm.l3_m) / sb
+        j2i = prm.j2_kg_m2
+        m_alpha = j2i * cf * cf
+        sin2f = 2.0 * sf * cf
+        w5 = m[5] * (s * wy - k1 * c1 * t1d2)
+        w6 = m[6] * (s * wz - k1 * s1 * t1d2)
+        w7 = m[7] * (s * wy - k1 * c2 * t2d2)
+        w8 = m[8] * (s * wz - k1 * s2 * t2d2)
+        w10 = m[10] * (l3gcb * wb - prm.l3g_m * sb * bd * bd)
+        w11 = m[11] * (sf * fd * fd / cf) + 0.5 * j2i * sin2f * (a1d * a1d + a2d * a2d)
+        w12 = m_alpha * ((-g9 - sa1 * wy + ca1 * wz) / r_yz) - j2i * sin2f * fd * a1d
+        w13 = m_alpha * ((-g10 - sa2 * wy + ca2 * wz) / r_yz) - j2i * sin2f * fd * a2d
+        # c = B^T w, grouped by the rows' structure.
+        cy = m[1] * wy + s * (w5 + w7) + kb * (m[9] * wb + l3gcb * w10)
+        cz = m[2] * wz + s * (w6 + w8)
+        cor = (
+            cy * by0 + cz * bz0 + k1 * (c1 * w6 - s1 * w5) + a10 * w12 + a20 * w13,
+            cy * by1 + cz * bz1 + k1 * (c2 * w8 - s2 * w7) + a11 * w12 + a21 * w13,
+            cy * by2 + cz * bz2 + phi2 * w11 + a12 * w12 + a22 * w13,
+        )
+        # g = B^T dV/dq_full (eq. 50): z_p, theta_1, theta_2, z_1, z_2 and z_3 carry weight.
+        g_p, g_arm, g_rod, g_par = self._gravity_weights
+        gy = kb * l3gcb * g_par
+        gz = g_p + s * (g_rod + g_rod)
+        grav = (
+            gy * by0 + gz * bz0 + g_arm * c1 + k1 * c1 * g_rod,
+            gy * by1 + gz * bz1 + g_arm * c2 + k1 * c2 * g_rod,
+            gy * by2 + gz * bz2,
+        )
+        # M = B^T M_full B (eq. 64).
+        ay = m[1] + s * s * (m[5] + m[7]) + kb * kb * (m[9] + m[10] * l3gcb * l3gcb)
+        az = m[2] + s * s * (m[6] + m[8])
+        sk = s * k1
+        # the rods' centres' cross terms: u e_0^T + e_0 u^T and t e_1^T + e_1 t^T
+        p6, p5, p8, p7 = sk * m[6] * c1, sk * m[5] * s1, sk * m[8] * c2, sk * m[7] * s2
+        u0, u1, u2 = p6 * bz0 - p5 * by0, p6 * bz1 - p5 * by1, p6 * bz2 - p5 * by2
+        t0, t1, t2 = p8 * bz0 - p7 * by0, p8 * bz1 - p7 * by1, p8 * bz2 - p7 * by2
+        m00 = ay * by0 * by0 + az * bz0 * bz0 + m_alpha * (a10 * a10 + a20 * a20)
+        m00 += m[3] + k1 * k1 * (m[5] * s1 * s1 + m[6] * c1 * c1) + 2.0 * u0
+        m11 = ay * by1 * by1 + az * bz1 * bz1 + m_alpha * (a11 * a11 + a21 * a21)
+        m11 += m[4] + k1 * k1 * (m[7] * s2 * s2 + m[8] * c2 * c2) + 2.0 * t1
+        m22 = ay * by2 * by2 + az * bz2 * bz2 + m_alpha * (a12 * a12 + a22 * a22) + m[0] + m[11] * phi2 * phi2
+        m01 = ay * by0 * by1 + az * bz0 * bz1 + m_alpha * (a10 * a11 + a20 * a21) + u1 + t0
+        m02 = ay * by0 * by2 + az * bz0 * bz2 + m_alpha * (a10 * a12 + a20 * a22) + u2
+        m12 = ay * by1 * by2 + az * bz1 * bz2 + m_alpha * (a11 * a12 + a21 * a22) + t2
+        mass: FloatRows = ((m00, m01, m02), (m01, m11, m12), (m02, m12, m22))
+        if not rows:
+            return mass, cor, grav, ()
+        be0, be1, be2 = kb * by0, kb * by1, kb * by2
+        b: FloatRows = (
             (0.0, 0.0, 1.0),  # x_p
-            by,
-            bz,
+            (by0, by1, by2),
+            (bz0, bz1, bz2),
             (1.0, 0.0, 0.0),  # theta_1
             (0.0, 1.0, 0.0),  # theta_2
-            (s * by[0] - k1 * pose.s1, s * by[1], s * by[2]),  # y_1, eq. 28
-            (s * bz[0] + k1 * pose.c1, s * bz[1], s * bz[2]),  # z_1
-            (s * by[0], s * by[1] - k1 * pose.s2, s * by[2]),  # y_2, eq. 29
-            (s * bz[0], s * bz[1] + k1 * pose.c2, s * bz[2]),  # z_2
-            beta_row,  # beta, eq. 31
-            tuple(prm.l3g_m * pose.cb * c for c in beta_row),  # z_3
-            (0.0, 0.0, -1.0 / (prm.l2_m * pose.cf)),  # phi, eq. 22
-        ]
-        for col, (ca, sa, c, sn) in enumerate(
-            ((pose.ca1, pose.sa1, pose.c1, pose.s1), (pose.ca2, pose.sa2, pose.c2, pose.s2))
-        ):
-            own = l1 * (sa * sn + ca * c)
-            row = [-(sa * by[k] - ca * bz[k]) / r_yz for k in range(3)]
-            row[col] -= own / r_yz
-            rows.append(tuple(row))  # alpha_1, alpha_2
-        b = np.array(rows)
-        qd_full = b @ qd_ind
-        g = self._convective(pose, qd_full).tolist()
-        # The same substitution with the right-hand side -J_full_dot q_full_dot: w = B_dot q#_dot.
-        wy = (v1z * g[1] - v2z * g[0]) * inv
-        wz = (v2y * g[0] - v1y * g[1]) * inv
-        wb = (g[6] - wy / prm.l3_m) / pose.sb
-        w = np.array(
-            [
-                0.0,
-                wy,
-                wz,
-                0.0,
-                0.0,
-                s * wy - g[2],
-                s * wz - g[3],
-                s * wy - g[4],
-                s * wz - g[5],
-                wb,
-                prm.l3g_m * pose.cb * wb - g[7],
-                -g[8] / pose.cf,
-                (-g[9] - pose.sa1 * wy + pose.ca1 * wz) / r_yz,
-                (-g[10] - pose.sa2 * wy + pose.ca2 * wz) / r_yz,
-            ]
+            (s * by0 - k1 * s1, s * by1, s * by2),  # y_1, eq. 28
+            (s * bz0 + k1 * c1, s * bz1, s * bz2),  # z_1
+            (s * by0, s * by1 - k1 * s2, s * by2),  # y_2, eq. 29
+            (s * bz0, s * bz1 + k1 * c2, s * bz2),  # z_2
+            (be0, be1, be2),  # beta, eq. 31
+            (l3gcb * be0, l3gcb * be1, l3gcb * be2),  # z_3
+            (0.0, 0.0, phi2),  # phi, eq. 22
+            (a10, a11, a12),  # alpha_1
+            (a20, a21, a22),  # alpha_2
         )
-        m = self._m_const.copy()
-        j2i = prm.j2_kg_m2
-        m[12] = m[13] = j2i * pose.cf * pose.cf
-        sin2f = 2.0 * pose.sf * pose.cf
-        fd, a1d, a2d = qd_full[11:].tolist()
-        w *= m
-        w[11] += 0.5 * j2i * sin2f * (a1d * a1d + a2d * a2d)
-        w[12] -= j2i * sin2f * fd * a1d
-        w[13] -= j2i * sin2f * fd * a2d
-        bt = b.T
-        mass = (bt * m) @ b
-        return 0.5 * (mass + mass.T), bt @ w, bt @ self._potential_gradient(pose), b
+        return mass, cor, grav, b
 
     def _potential_gradient(self, pose: _Pose) -> Vector:
         """``dV/dq_full`` of eq. 50 (``-dL/dq_full`` of eq. 56 without the velocity term), in N or N m."""
@@ -973,9 +1044,41 @@ class RehabPlatform(Plant):
         WorkspaceError, SingularityError
             ``q`` is not a regular configuration (see :meth:`forward_kinematics`).
         """
-        pose = self._pose(_vector(q, "q"))
-        mass, coriolis, gravity, b = self._reduce_actuated(pose, _vector(qd, "qd"))
-        return DynamicsTerms(mass, coriolis, gravity, b[:3].copy(), pose.q_full[:3].copy())  # rows 0-2: x_p, y_p, z_p
+        mass, coriolis, gravity, jac, platform = self._memoised_terms(_vector(q, "q"), _vector(qd, "qd"))
+        return DynamicsTerms(np.array(mass), np.array(coriolis), np.array(gravity), np.array(jac), np.array(platform))
+
+    def _memoised_terms(self, qv: Vector, qdv: Vector | None) -> tuple[Any, ...]:
+        """``(M, c, g, J, X)`` as floats, through a one-entry memo keyed on the exact bits of ``q`` and ``qd``.
+
+        A host's law asks for ``M(q)``, ``c(q, qd)`` and ``g(q)`` of one state one after the other. ``M``, ``g``,
+        ``J`` and ``X`` do not depend on ``qd`` (``qdv=None``: only they are wanted, and any entry for this
+        ``q`` serves). The values are those the evaluation gives; the memo is replaced in one assignment (safe
+        between threads).
+        """
+        q_key = qv.tobytes()
+        memo = self._memo
+        if memo is not None and memo[0] == q_key and (qdv is None or memo[1] == qdv.tobytes()):
+            return memo[2]
+        if qdv is None:
+            qdv = _ZERO3
+        t1, t2, x = qv.tolist()
+        t1d, t2d, xd = qdv.tolist()
+        pose = self._pose_floats(t1, t2, x, full=False)
+        mass, coriolis, gravity, b = self._reduce_actuated_floats(pose, t1d, t2d, xd, rows=True)
+        value = (mass, coriolis, gravity, b[:3], pose.q_full[:3])  # rows 0-2 of B: x_p, y_p, z_p
+        self._memo = (q_key, qdv.tobytes(), value)
+        return value
+
+    def mass_and_bias_floats(self, q: Sequence[float], qd: Sequence[float]) -> tuple[FloatRows, tuple[float, ...]]:
+        """``M(q)`` and ``c(q, qd) + g(q)`` on Python floats (:meth:`Plant.mass_and_bias_floats`), no validation.
+
+        The arithmetic of :meth:`dynamics_terms` without its arrays: the fixed-step loop of a co-simulation
+        calls this at every stage of every plant step (twice per 100 us tick with the midpoint rule).
+        """
+        t1, t2, x = q
+        t1d, t2d, xd = qd
+        mass, cor, grav, _ = self._reduce_actuated_floats(self._pose_floats(t1, t2, x, full=False), t1d, t2d, xd)
+        return mass, (cor[0] + grav[0], cor[1] + grav[1], cor[2] + grav[2])
 
     def task_space_dynamics(self, q: Vector, qd: Vector) -> DynamicsTerms:
         """The seed's platform-space model ``M_bar X_ddot + V_bar X_dot + G_bar = F`` (eq. 63-64).
@@ -1010,11 +1113,11 @@ class RehabPlatform(Plant):
         self._check_serial(pose)
         jac = -_solve(self._jx(pose), self._jtheta(pose), "J_x (eq. 17)")
         mass, coriolis, gravity, _ = self._reduce(pose, jac @ qdv, "task")
-        return DynamicsTerms(mass, coriolis, gravity, jac, pose.q_full[:3].copy())
+        return DynamicsTerms(mass, coriolis, gravity, jac, np.array(pose.q_full[:3]))
 
     def mass_matrix(self, q: Vector) -> Matrix:
         """Symmetric positive-definite ``M(q)`` in actuator space (see the class Notes), shape (3, 3)."""
-        return self.dynamics_terms(q, np.zeros(3)).mass
+        return np.array(self._memoised_terms(_vector(q, "q"), None)[0])
 
     def coriolis(self, q: Vector, qd: Vector) -> Vector:
         """Coriolis and centrifugal efforts ``c(q, qd)`` (N m, N m, N)."""
@@ -1022,9 +1125,7 @@ class RehabPlatform(Plant):
 
     def gravity(self, q: Vector) -> Vector:
         """Gravity efforts ``g(q) = dV/dq`` (N m, N m, N)."""
-        pose = self._pose(_vector(q, "q"))
-        _, _, gravity, _ = self._reduce_actuated(pose, np.zeros(3))
-        return gravity
+        return np.array(self._memoised_terms(_vector(q, "q"), None)[2])
 
     def potential_energy(self, q: Vector) -> float:
         """Gravitational potential energy (J), eq. 50, zero with every body at the height of ``O`` (``z = 0``).

@@ -1043,6 +1043,24 @@ class RrrArm(_RrrKinematics):
             tau = tau - self.jacobian(qv).T @ _vector3(f_ext, "f_ext")
         return tau
 
+    def mass_and_bias_floats(self, q: Sequence[float], qd: Sequence[float]) -> tuple[tuple[tuple[float, ...], ...], tuple[float, ...]]:
+        """``M(q)`` and ``c(q, qd) + g(q)`` on Python floats (:meth:`Plant.mass_and_bias_floats`), no validation.
+
+        The traced recursions of :class:`RevoluteChain` on floats, as its single-configuration
+        ``forward_dynamics`` evaluates them (``M`` symmetrised the same way).
+        """
+        chain = self.chain
+        n, pl = chain.n, float(self.params.payload_kg)
+        trig = []
+        for v, off in zip(q, chain._offsets):
+            theta = v + off
+            trig.append(math.cos(theta))
+            trig.append(math.sin(theta))
+        cols = chain._mass_code(*trig, pl)  # cols[j n + i] = M[i, j]
+        h = chain._rnea_code(*trig, *qd, *([0.0] * n), 1.0, pl)
+        mass = tuple(tuple(0.5 * (cols[j * n + i] + cols[i * n + j]) for j in range(n)) for i in range(n))
+        return mass, tuple(h)
+
     # -- batched ------------------------------------------------------------------------------------
 
     def mass_matrix_and_bias(self, q: ArrayLike, qd: ArrayLike, *, payload_kg: ArrayLike | None = None) -> tuple[Array, Array]:

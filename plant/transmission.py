@@ -494,7 +494,7 @@ class Coupling:
     energy of rotor ``i`` is ``J_i omega_m,i^2 / 2 = J_i qd_i^2 / (2 L_i^2)``.
     """
 
-    __slots__ = ("_transmissions",)
+    __slots__ = ("_transmissions", "_float_maps", "_limits")
 
     def __init__(self, transmissions: Sequence[Transmission]) -> None:
         items = tuple(transmissions)
@@ -505,6 +505,22 @@ class Coupling:
         if duplicates:
             raise ValueError(f"Coupling: transmissions must have distinct names, repeated: {duplicates}")
         self._transmissions = items
+        # The scalar maps of the two built-in transmissions, for the *_floats methods of a fixed-step loop:
+        # (multiply, factor, offset, sign, efficiency), where the motor-side value is factor * (joint - offset)
+        # if multiply else (joint - offset) / factor, and the ideal joint effort factor * tau_m or tau_m / factor,
+        # the same operations in the same order as the transmission's own methods (bit-identical results).
+        # None for any other transmission: its methods are called.
+        maps: list[tuple[bool, float, float, int, float] | None] = []
+        for t in items:
+            if type(t) is GearTransmission:
+                maps.append((True, t.sign * t.ratio, t.offset_rad, t.sign, t.efficiency))
+            elif type(t) is LinearTransmission:
+                maps.append((False, t.lead_m_per_rad, t.offset_m, t.sign, t.efficiency))
+            else:
+                maps.append(None)
+        self._float_maps = tuple(maps)
+        bounded = [t for t in items if not (getattr(t, "joint_min", None) == -math.inf and getattr(t, "joint_max", None) == math.inf)]
+        self._limits = bool(bounded)
 
     @property
     def transmissions(self) -> tuple[Transmission, ...]:
@@ -592,3 +608,42 @@ class Coupling:
         qv = self._vector(q, "q")
         for t, x in zip(self._transmissions, qv):
             t.check_limits(float(x))
+
+    # -- the same maps on Python floats (fixed-step loops; no shape checks) ------------------------------------
+
+    def joint_torques_floats(self, motor_torques_nm: Sequence[float], qd: Sequence[float]) -> list[float]:
+        """:meth:`joint_torques` on sequences of floats, bit for bit (called at every derivative evaluation)."""
+        out = []
+        for fmap, t, tau_m, v in zip(self._float_maps, self._transmissions, motor_torques_nm, qd):
+            if fmap is None:
+                out.append(t.joint_torque(tau_m, v))
+                continue
+            multiply, factor, _, sign, efficiency = fmap
+            ideal = factor * tau_m if multiply else tau_m / factor
+            # _effort_from_motor, inlined: back-driven when the power on the motor shaft is negative.
+            if ((tau_m > 0.0) - (tau_m < 0.0)) * ((v > 0.0) - (v < 0.0)) * sign < 0:
+                out.append(ideal / efficiency)
+            else:
+                out.append(efficiency * ideal)
+        return out
+
+    def motor_state_floats(self, q: Sequence[float], qd: Sequence[float]) -> tuple[list[float], list[float]]:
+        """:meth:`motor_state` of ``x = [q, qd]`` on floats: motor angles and speeds, bit for bit."""
+        angles, speeds = [], []
+        for fmap, t, x, v in zip(self._float_maps, self._transmissions, q, qd):
+            if fmap is None:
+                angles.append(t.motor_angle(x))
+                speeds.append(t.motor_speed(v))
+            elif fmap[0]:
+                angles.append(fmap[1] * (x - fmap[2]))
+                speeds.append(fmap[1] * v)
+            else:
+                angles.append((x - fmap[2]) / fmap[1])
+                speeds.append(v / fmap[1])
+        return angles, speeds
+
+    def check_limits_floats(self, q: Sequence[float]) -> None:
+        """:meth:`check_limits` on floats (nothing to do when every joint is unbounded)."""
+        if self._limits:
+            for t, x in zip(self._transmissions, q):
+                t.check_limits(x)

@@ -40,7 +40,6 @@ Use it through the scheduler, ``Scheduler(drives, medium=SimBus())``; see ``docs
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import heapq
 import math
@@ -55,7 +54,7 @@ import numpy as np
 
 from epos.frames import CanFrame
 
-from ..scheduler import HOST, Delivery, Sender
+from ..scheduler import HOST, Delivery, Sender, restamped
 
 __all__ = [
     "DEFAULT_BITRATE",
@@ -88,6 +87,7 @@ ERROR_DELIMITER_BITS: Final = 8
 ERROR_FRAME_BITS: Final = ERROR_FLAG_BITS + ERROR_DELIMITER_BITS + INTERMISSION_BITS
 
 _NS_PER_S: Final = 1_000_000_000
+_NOBODY: Final[frozenset[Sender]] = frozenset()
 _MAX_BITRATE: Final = 1_000_000  # classic CAN
 _STD_ID_MAX: Final = 0x7FF
 _EXT_ID_MAX: Final = 0x1FFFFFFF
@@ -857,7 +857,7 @@ class SimBus:
 
     def _offline(self, t_ns: int) -> frozenset[Sender]:
         if not self._bus_off:
-            return frozenset()
+            return _NOBODY
         return frozenset(sender for sender, start, end in self._bus_off if start <= t_ns < end)
 
     def _promote(self, t_ns: int) -> None:
@@ -922,7 +922,7 @@ class SimBus:
         eof_ns = start_ns + (entry.bits - INTERMISSION_BITS) * bt
         end_ns = start_ns + entry.bits * bt
         frame = entry.frame
-        delivered = dataclasses.replace(frame, timestamp_us=_ceil_us(eof_ns))
+        delivered = restamped(frame, _ceil_us(eof_ns))
         delivery = Delivery(delivered, entry.sender, self._offline(eof_ns))
         self._in_flight.append((eof_ns, entry.ticket, delivery, entry.bits, entry.stuff, entry.produced_ns))
         self.log.append(Transmission(start_ns, end_ns, frame, entry.sender, "delivered"))

@@ -202,7 +202,7 @@ class PlantSection:
     """``[plant]``: the true robot, as the emulator integrates it."""
 
     step_us: int = 100
-    integrator: str = "rk4"
+    integrator: str = "midpoint"  # hil.cosim.DEFAULT_INTEGRATOR
     #: Scale factors of the true plant's parameters against the nominal (``masses``, or a parameter name).
     scale: Mapping[str, float | tuple[float, ...]] = field(default_factory=dict)
 
@@ -360,7 +360,10 @@ def _parse(tables: Mapping[str, Any], source: str, default_name: str) -> Scenari
     step_us = p.integer("step_us", 100, minimum=100)
     if step_us % 100:
         raise ScenarioError(f"plant.step_us must be a whole number of 100 us ticks, got {step_us}")
-    plant = PlantSection(step_us=step_us, integrator=p.string("integrator", "rk4", choices=("rk4", "semi_implicit_euler")), scale=p.factors("scale"))
+    from hil.cosim import COSIM_INTEGRATORS, DEFAULT_INTEGRATOR
+
+    integrator = p.string("integrator", DEFAULT_INTEGRATOR, choices=tuple(sorted(COSIM_INTEGRATORS)))
+    plant = PlantSection(step_us=step_us, integrator=integrator, scale=p.factors("scale"))
     p.done()
 
     h = top.table("host")

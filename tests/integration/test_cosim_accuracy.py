@@ -48,6 +48,12 @@ transients at the onset of motion, where the prediction lags the jump in acceler
 within 10 ms. 100 us is the largest step that keeps every error, transients included, below every resolution:
 hence ``DEFAULT_PLANT_STEP_US = 100``. A longer step (1 ms costs a tenth of the plant evaluations) keeps the
 positions within a count but gets a motion onset's current wrong by some percent.
+
+The scheme: the figures above are those of the default, the explicit midpoint rule (two derivative evaluations
+per step). Classical RK4 (four) gives the same figures to the digits shown: the two differ by at most 2.5e-5 qc,
+8e-6 rpm and 7e-6 mA over the two runs, under a hundredth of the bounds, because the coupling's error, not the
+integrator's, is what the table measures. A first-order scheme (semi-implicit Euler, one evaluation) puts the
+positions 0.11 qc off, above the open-loop bound: hence ``DEFAULT_INTEGRATOR = "midpoint"``.
 """
 
 from __future__ import annotations
@@ -65,7 +71,7 @@ from scipy.integrate import solve_ivp
 from canopen_dict import eds_path
 from epos import EposDrive, MotorParameters
 from epos.control.pi_current import PiCurrentController
-from hil.cosim import DEFAULT_PLANT_STEP_US, CoSimulation, seed003_coupling
+from hil.cosim import DEFAULT_INTEGRATOR, DEFAULT_PLANT_STEP_US, CoSimulation, seed003_coupling
 from hil.host import epos2
 from hil.host.lockstep import LockstepNetwork
 from plant.rehab_platform import RehabPlatform, make_plant
@@ -181,9 +187,9 @@ def open_loop(plant: RehabPlatform) -> tuple[Array, Array, NDArray[np.int64], Ar
     return voltages, i_g, t_us, solution.y.T
 
 
-def _run_open_loop(plant: RehabPlatform, voltages: Array, i_g: Array, step_us: int) -> CoSimulation:
+def _run_open_loop(plant: RehabPlatform, voltages: Array, i_g: Array, step_us: int, integrator: str = DEFAULT_INTEGRATOR) -> CoSimulation:
     drives = [VoltageSourceDrive(n, float(v), initial_current_a=float(i)) for n, v, i in zip((1, 2, 3), voltages, i_g)]
-    cosim = CoSimulation(drives, seed003_coupling(), plant, plant_step_us=step_us)
+    cosim = CoSimulation(drives, seed003_coupling(), plant, plant_step_us=step_us, integrator=integrator)
     cosim.run_until(OPEN_LOOP_US)
     return cosim
 
@@ -247,10 +253,10 @@ class ClosedLoopRun:
     currents_a: Array
 
 
-def _run_closed_loop(plant: RehabPlatform, step_us: int) -> ClosedLoopRun:
+def _run_closed_loop(plant: RehabPlatform, step_us: int, integrator: str = DEFAULT_INTEGRATOR) -> ClosedLoopRun:
     coupling = seed003_coupling()
     drives = [EposDrive(n) for n in (1, 2, 3)]
-    cosim = CoSimulation(drives, coupling, plant, clamped=True, plant_step_us=step_us)
+    cosim = CoSimulation(drives, coupling, plant, clamped=True, plant_step_us=step_us, integrator=integrator)
     network = LockstepNetwork(cosim.make_scheduler())
     q0 = cosim.q
     i_g = coupling.motor_torques_for(plant.gravity(q0), np.zeros(3)) / PARAMS.torque_constant_nm_a
@@ -338,3 +344,64 @@ def test_closed_loop_longer_plant_steps_break_the_current_bound(
     # ... but the mean current of the first steps after the release does not: if this fails, a longer step
     # meets every bound and DEFAULT_PLANT_STEP_US should be raised.
     assert figures[NEXT_PLANT_STEP_US].current_ma.max() > CURRENT_BOUND_MA
+
+
+# -- the scheme: why the midpoint rule ---------------------------------------------------------------------------
+
+# The default scheme against classical RK4 at the default step: a hundredth of each acceptance bound (measured:
+# 1.1e-5 qc, 7e-7 rpm, 7e-6 mA open loop; 2.5e-5 qc, 8e-6 rpm, 1.5e-7 mA closed loop). Both are second order or
+# better and the co-simulation's coupling error (the speed held over a tick) dominates either's truncation error.
+SCHEME_POSITION_QC = 1e-4
+SCHEME_SPEED_RPM = 1e-2
+SCHEME_CURRENT_MA = 1e-2
+
+
+def _scheme_difference(a: CoSimulation, b: CoSimulation, after_us: int = -1) -> Errors:
+    ha, hb = a.history(), b.history()
+    assert np.array_equal(ha.t_us, hb.t_us)
+    rows = ha.t_us > after_us
+    return Errors(
+        position_qc=np.abs(ha.q[rows] - hb.q[rows]).max(axis=0) / LEADS / COUNT_RAD,
+        speed_rpm=np.abs(ha.qd[rows] - hb.qd[rows]).max(axis=0) / LEADS * RAD_S_TO_RPM,
+        current_ma=np.abs(ha.motor_torque_nm[rows] - hb.motor_torque_nm[rows]).max(axis=0) / PARAMS.torque_constant_nm_a * 1e3,
+    )
+
+
+def test_default_scheme_is_rk4_to_a_hundredth_of_the_bounds(
+    plant: RehabPlatform, open_loop: tuple[Array, Array, NDArray[np.int64], Array]
+) -> None:
+    """Why ``DEFAULT_INTEGRATOR`` is the midpoint rule: RK4's results at half its derivative evaluations."""
+    assert DEFAULT_INTEGRATOR == "midpoint"
+    voltages, i_g, _, _ = open_loop
+    default = _run_open_loop(plant, voltages, i_g, DEFAULT_PLANT_STEP_US)
+    rk4 = _run_open_loop(plant, voltages, i_g, DEFAULT_PLANT_STEP_US, integrator="rk4")
+    difference = _scheme_difference(default, rk4)
+    print(f"\nopen loop, {DEFAULT_INTEGRATOR} vs rk4 at {DEFAULT_PLANT_STEP_US} us: {difference}")
+    assert np.all(difference.position_qc < SCHEME_POSITION_QC)
+    assert np.all(difference.speed_rpm < SCHEME_SPEED_RPM)
+    assert np.all(difference.current_ma < SCHEME_CURRENT_MA)
+
+
+def test_default_scheme_closed_loop_is_rk4_to_a_hundredth_of_the_bounds(
+    plant: RehabPlatform, closed_loop: tuple[ClosedLoopRun, NDArray[np.int64], Array]
+) -> None:
+    run, _, _ = closed_loop
+    rk4 = _run_closed_loop(plant, DEFAULT_PLANT_STEP_US, integrator="rk4")
+    assert rk4.release_us == run.release_us
+    difference = _scheme_difference(run.cosim, rk4.cosim, run.release_us)
+    print(f"\nclosed loop, {DEFAULT_INTEGRATOR} vs rk4 at {DEFAULT_PLANT_STEP_US} us: {difference}")
+    assert np.all(difference.position_qc < SCHEME_POSITION_QC)
+    assert np.all(difference.speed_rpm < SCHEME_SPEED_RPM)
+    assert np.all(difference.current_ma < SCHEME_CURRENT_MA)
+
+
+def test_a_first_order_scheme_breaks_the_position_bound(
+    plant: RehabPlatform, open_loop: tuple[Array, Array, NDArray[np.int64], Array]
+) -> None:
+    """Why not fewer evaluations still: semi-implicit Euler (one per step) is first order in the positions."""
+    voltages, i_g, t_us, ref = open_loop
+    history = _run_open_loop(plant, voltages, i_g, DEFAULT_PLANT_STEP_US, integrator="semi-implicit-euler").history()
+    errors = _errors(history.t_us, history.q, history.qd, history.motor_torque_nm, t_us, ref, DEFAULT_PLANT_STEP_US)
+    print(f"\nopen loop, semi-implicit-euler at {DEFAULT_PLANT_STEP_US} us: {errors}")
+    # measured 0.11 qc on the x axis, ten times the open-loop position bound the default keeps by a factor 20
+    assert errors.position_qc.max() > OPEN_LOOP_POSITION_BOUND_QC

@@ -265,3 +265,23 @@ def test_a_perturbed_host_model_changes_the_commands_not_the_machine(short_runs:
     np.testing.assert_allclose(host_heavier.gravity(q0), 1.2 * host_nominal.gravity(q0), rtol=1e-12, atol=1e-12)
     assert np.all(np.abs(heavier.record.tau[0, :2]) > np.abs(nominal.record.tau[0, :2]))
     assert not np.array_equal(heavier.record.current_setpoint_ma, nominal.record.current_setpoint_ma)
+
+
+def test_the_rrr_current_loop_gains_fit_its_winding() -> None:
+    # rrr.toml's 0x60F6 = 500 mV/A, 15000 V/(A s) on Table 4's 3.9 ohm / 0.04 mH winding, through the drive's
+    # own PI and exactly discretised winding at 10 kHz: a 1 A step settles to 2 % within 5 samples (0.5 ms)
+    # with under 2 % overshoot: the seed's quasi-static motor (La = 0) stays valid at the 1 ms host period.
+    from epos.control.pi_current import PiCurrentController
+    from epos.motor.dc_motor import DcMotor
+
+    scenario = load_scenario("rrr")
+    p_gain, i_gain = scenario.drives.current_gains
+    machine = build_machine(scenario)
+    motor = DcMotor(machine.motor, 100)
+    pi = PiCurrentController(p_gain * 1e-3, float(i_gain), 100)
+    current = []
+    for _ in range(30):
+        motor.step_electrical(pi.update(1.0, motor.current_a, scenario.drives.supply_voltage_v), 0.0)
+        current.append(motor.current_a)
+    assert max(current) < 1.02
+    assert all(abs(i - 1.0) < 0.02 for i in current[4:])

@@ -363,3 +363,55 @@ class _TwoWheels(Flywheel):
 
     def potential_energy(self, q: np.ndarray) -> float:
         return 0.0
+
+
+# -- the float path ----------------------------------------------------------------------------------------------
+
+
+def test_coupled_forward_dynamics_floats_equal_the_array_path() -> None:
+    plant = make_plant()
+    coupled = CoupledPlant(plant, seed003_coupling(), PARAMS.rotor_inertia_kg_m2, PARAMS.viscous_friction_nm_s_rad)
+    q = plant.home_configuration() + np.array([0.02, -0.03, 0.01])
+    qd = np.array([0.4, -0.3, 0.05])
+    tau = np.array([1.5, -0.8, 20.0])
+    reference = coupled.forward_dynamics(q, qd, tau)
+    fast = coupled.forward_dynamics_floats(q.tolist(), qd.tolist(), tau.tolist())
+    # Rounding only: the same terms, an L D L^T solve instead of LAPACK's LU (condition of M + J_r about 3e3).
+    np.testing.assert_allclose(fast, reference, rtol=1e-12, atol=1e-12)
+    force = np.array([1.0, -2.0, 0.5])
+    np.testing.assert_allclose(
+        coupled.forward_dynamics_floats(q.tolist(), qd.tolist(), tau.tolist(), force),
+        coupled.forward_dynamics(q, qd, tau, force),
+        rtol=1e-12,
+        atol=1e-12,
+    )
+
+
+def test_coupled_forward_dynamics_floats_for_a_plant_without_float_terms() -> None:
+    # Flywheel has only the numpy methods: its terms are converted, and one joint goes through the general solve.
+    coupled = CoupledPlant(Flywheel(0.5, torque_nm=0.2), _wheel(10.0), PARAMS.rotor_inertia_kg_m2)
+    fast = coupled.forward_dynamics_floats([0.1], [2.0], [1.0])
+    np.testing.assert_allclose(fast, coupled.forward_dynamics(np.array([0.1]), np.array([2.0]), np.array([1.0])), rtol=1e-14)
+
+
+def test_a_singular_coupled_mass_matrix_is_a_singularity_error() -> None:
+    from plant.base import SingularityError
+
+    coupled = CoupledPlant(Flywheel(0.0), _wheel(10.0), 0.0)
+    with pytest.raises(SingularityError):
+        coupled.forward_dynamics_floats([0.0], [0.0], [1.0])
+
+
+def test_two_runs_give_the_same_bits_and_the_schemes_are_listed() -> None:
+    from hil.cosim import COSIM_INTEGRATORS, DEFAULT_INTEGRATOR
+
+    assert DEFAULT_INTEGRATOR == "midpoint" and set(COSIM_INTEGRATORS) == {"midpoint", "rk4", "semi-implicit-euler"}
+    histories = []
+    for _ in range(2):
+        drives = [VoltageSourceDrive(n, v) for n, v in ((1, 2.0), (2, -1.5), (3, 1.0))]
+        cosim = CoSimulation(drives, seed003_coupling(), make_plant())
+        cosim.run_until(20_000)
+        histories.append(cosim.history())
+    for name in ("t_us", "q", "qd", "motor_torque_nm", "joint_torque"):
+        assert getattr(histories[0], name).tobytes() == getattr(histories[1], name).tobytes()
+    assert histories[0].q.shape == (200, 3)
