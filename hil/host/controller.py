@@ -388,9 +388,10 @@ class CyclicController:
         Real bus: how long to wait for a SYNC's TxPDOs (default: half a period).
     velocity_window : int, default 1
         How the loop measures the motor speeds: 1 takes 0x606C (rpm, the drive's count difference over 1 ms:
-        30 rpm per count at 2000 qc/turn); ``N > 1`` differences the positions of the last ``N`` SYNCs,
-        ``omega = 2 pi (qc_k - qc_{k-N}) / (cpt N T)``: ``N`` times finer, ``(N - 1) T / 2`` later than 0x606C
-        (fewer cycles at the start). For laws whose damping acts on a slow motion.
+        30 rpm per count at 2000 qc/turn) when the layout maps it; ``N > 1``, or a layout without 0x606C,
+        differences the positions of the last ``N`` SYNCs, ``omega = 2 pi (qc_k - qc_{k-N}) / (cpt N T)``
+        (``N = 1``: the same resolution as 0x606C; ``N`` times finer and ``(N - 1) T / 2`` later for larger
+        ``N``; fewer cycles at the start). A larger window suits laws whose damping acts on a slow motion.
     stop_on_fault : bool
         Raise :class:`ControllerError` when a drive's statusword leaves Operation Enabled.
     clock, sleep : callable, optional
@@ -471,12 +472,17 @@ class CyclicController:
             raise ValueError(f"velocity_window must be a whole number of cycles >= 1, got {velocity_window!r}")
         self.velocity_window = velocity_window
         self._positions: list[IntArray] = []
+        #: The motor speeds (rpm) the last cycle measured (0x606C or the position differences).
+        self.motor_speed_rpm = np.zeros(n)
         self.home_qc = np.zeros(n, dtype=np.int64)
         self.home_angle_rad = np.zeros(n)
         # Where the layout puts what the loop reads and writes.
         self._tx_status = _locate(layout, ODIndex.STATUSWORD, rx=False)
         self._tx_position = _locate(layout, ODIndex.POSITION_ACTUAL_VALUE, rx=False)
-        self._tx_velocity = _locate(layout, ODIndex.VELOCITY_ACTUAL_VALUE, rx=False)
+        try:
+            self._tx_velocity: int | None = _locate(layout, ODIndex.VELOCITY_ACTUAL_VALUE, rx=False)
+        except ValueError:  # no 0x606C: the speeds come from the positions (velocity_window)
+            self._tx_velocity = None
         try:
             self._tx_current: int | None = _locate(layout, ODIndex.CURRENT_ACTUAL_VALUE, rx=False)
         except ValueError:
@@ -486,7 +492,7 @@ class CyclicController:
             self._rx_control: int | None = _locate(layout, ODIndex.CONTROLWORD, rx=True)
         except ValueError:
             self._rx_control = None
-        self._tx_numbers = sorted({self._tx_status, self._tx_position, self._tx_velocity} | ({self._tx_current} - {None}))  # type: ignore[operator]
+        self._tx_numbers = sorted({self._tx_status, self._tx_position} | ({self._tx_velocity, self._tx_current} - {None}))  # type: ignore[operator]
         self._rx_numbers = sorted({self._rx_current} | ({self._rx_control} - {None}))  # type: ignore[operator]
         # Reception counters of the TxPDOs (filled by canopen's PDO callbacks, on its receive thread on a bus).
         self._condition = threading.Condition()
@@ -633,9 +639,13 @@ class CyclicController:
         position_qc = np.array(
             [int(node.tpdo[self._tx_position][ODIndex.POSITION_ACTUAL_VALUE].raw) for node in self.nodes], dtype=np.int64
         )
-        velocity_rpm = np.array(
-            [int(node.tpdo[self._tx_velocity][ODIndex.VELOCITY_ACTUAL_VALUE].raw) for node in self.nodes], dtype=np.int64
-        )
+        if self._tx_velocity is not None:
+            velocity_rpm = np.array(
+                [int(node.tpdo[self._tx_velocity][ODIndex.VELOCITY_ACTUAL_VALUE].raw) for node in self.nodes],
+                dtype=np.int64,
+            )
+        else:
+            velocity_rpm = np.zeros(self.n_joints, dtype=np.int64)
         if self._tx_current is not None:
             current_actual = np.array(
                 [int(node.tpdo[self._tx_current][ODIndex.CURRENT_ACTUAL_VALUE].raw) for node in self.nodes], dtype=np.int64
@@ -643,7 +653,9 @@ class CyclicController:
         else:
             current_actual = np.zeros(self.n_joints, dtype=np.int64)
         if self.stop_on_fault:
-            for node, sw in zip(self.nodes, statusword):
+            for j, (node, sw) in enumerate(zip(self.nodes, statusword)):
+                if self._received[j, self._tx_status] <= before[j, self._tx_status] and self._tx_status in self._tx_sync_numbers:
+                    continue  # this cycle's statusword did not arrive (counted as missing): judge the drive by the next
                 state = decode_state(int(sw))
                 if state is not DriveState.OPERATION_ENABLED:
                     raise ControllerError(
@@ -652,7 +664,11 @@ class CyclicController:
                         node_id=node.id,
                         statusword=int(sw),
                     )
-        speeds_rpm = self._windowed_rpm(position_qc) if self.velocity_window > 1 else velocity_rpm
+        if self.velocity_window > 1 or self._tx_velocity is None:
+            speeds_rpm = self._windowed_rpm(position_qc)
+        else:
+            speeds_rpm = velocity_rpm
+        self.motor_speed_rpm = np.asarray(speeds_rpm, dtype=float)
         q, qd = joint_state_from_actuals(
             self.coupling, position_qc, speeds_rpm, self.counts_per_turn,
             home_qc=self.home_qc, home_angle_rad=self.home_angle_rad,

@@ -937,19 +937,17 @@ CURRENT_MODE_SYNC: Final = PdoLayout(
     "0x6064; TxPDO2 = velocity actual 0x606C + current actual 0x6078; all synchronous",
 )
 #: Cyclic current control (mode -3) in one synchronous frame per drive and direction: RxPDO1 = controlword +
-#: current set value (4 bytes), TxPDO1 = position + velocity actual (8 bytes) after every SYNC, and the
-#: statusword in TxPDO2 only when it changes. Three axes take about 0.72 ms of a 1 Mbit/s bus per cycle
-#: (SYNC, three 8-byte and three 4-byte frames, stuff bits included), where `CURRENT_MODE_SYNC` needs about
-#: 1.0 ms and cannot keep a 1 ms period.
+#: current set value (4 bytes), TxPDO1 = statusword + position actual (6 bytes) after every SYNC; no
+#: velocity object: the host differences the positions (``CyclicController.velocity_window``), which at one
+#: cycle is exactly what 0x606C reports. Three axes take about 0.66 ms of a 1 Mbit/s bus per cycle (SYNC,
+#: three 6-byte and three 4-byte frames, stuff bits included), where `CURRENT_MODE_SYNC` needs about 1.0 ms
+#: and cannot keep a 1 ms period.
 CURRENT_MODE_COMPACT: Final = PdoLayout(
     "current-mode-compact",
     rx=(RxPdo(1, ((_CW, 0), (ODIndex.CURRENT_MODE_SETTING_VALUE, 0)), TRANSMISSION_SYNC),),
-    tx=(
-        TxPdo(1, ((ODIndex.POSITION_ACTUAL_VALUE, 0), (ODIndex.VELOCITY_ACTUAL_VALUE, 0)), TRANSMISSION_SYNC),
-        TxPdo(2, ((_SW, 0),), TRANSMISSION_EVENT, inhibit_time=0),
-    ),
-    description="RxPDO1 = controlword + current set value 0x2030 (synchronous); TxPDO1 = position actual 0x6064 "
-    "+ velocity actual 0x606C (synchronous); TxPDO2 = statusword on change",
+    tx=(TxPdo(1, ((_SW, 0), (ODIndex.POSITION_ACTUAL_VALUE, 0)), TRANSMISSION_SYNC),),
+    description="RxPDO1 = controlword + current set value 0x2030; TxPDO1 = statusword + position actual 0x6064; "
+    "both synchronous",
 )
 #: Cyclic velocity control (mode -2): as `CURRENT_MODE_SYNC` with the velocity set value 0x206B.
 VELOCITY_MODE_SYNC: Final = PdoLayout(

@@ -250,7 +250,7 @@ def host(
         def each(done: int, total: int) -> None:
             if speed_limit is not None:
                 assert controller is not None
-                rpm = np.array([abs(int(n.tpdo[controller._tx_velocity][0x606C].raw)) for n in nodes], dtype=float)
+                rpm = np.abs(controller.motor_speed_rpm)
                 if np.any(rpm > speed_limit):
                     j = int(np.argmax(rpm))
                     from ..host.safety import LimitExceeded

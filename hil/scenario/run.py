@@ -197,7 +197,7 @@ def run_lockstep(
             assert controller is not None
             sampler.sample()
             if speed_limit is not None:
-                rpm = np.abs(_last_velocity(controller))
+                rpm = np.abs(controller.motor_speed_rpm)
                 if np.any(rpm > speed_limit):
                     j = int(np.argmax(rpm))
                     raise ControllerError(
@@ -246,11 +246,6 @@ def run_lockstep(
     )  # fmt: skip
     _evaluate(result, machine, host)
     return result
-
-
-def _last_velocity(controller: CyclicController) -> Array:
-    nodes = controller.nodes
-    return np.array([int(node.tpdo[controller._tx_velocity][0x606C].raw) for node in nodes], dtype=float)
 
 
 def _task_reference(

@@ -140,12 +140,13 @@ def test_two_lockstep_runs_give_the_same_trace_and_time_series(name: str, short_
 def test_the_host_drives_the_machine_through_pdos(short_runs: dict) -> None:
     result, _ = short_runs["rehab3"]
     record = result.record
-    # Every SYNC: three synchronous TxPDOs answered (none missing), the statusword Operation Enabled (event
-    # TxPDO2), set values sent in RxPDO1 and the drives' currents following them one cycle later.
+    # Every SYNC: three synchronous TxPDO1 answered (statusword + position, none missing), Operation Enabled,
+    # set values sent in RxPDO1 and the drives' currents following them one cycle later.
     assert result.metrics["missing_pdos"] == 0 and result.metrics["late_cycles"] == 0
     assert np.all(record.statusword & 0x006F == 0x0027)
     ids = {f.can_id for f in result.frames}
-    assert {0x080, 0x181, 0x182, 0x183, 0x201, 0x202, 0x203, 0x281, 0x282, 0x283} <= ids
+    assert {0x080, 0x181, 0x182, 0x183, 0x201, 0x202, 0x203} <= ids
+    assert not ids & {0x281, 0x282, 0x283, 0x381, 0x382, 0x383}  # one TxPDO per drive: the layout fits 1 ms
     # After the first cycles the measured current (emulator side, sampled after the set value of the cycle
     # before took effect) is within the loop's tracking error of it: 2 % plus 20 mA (the PI follows the
     # rising back-EMF with a constant error, docs/current-loop.md).

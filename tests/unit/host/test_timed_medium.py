@@ -93,7 +93,7 @@ def _cycle_network(deferred: bool) -> tuple[int, list[int]]:
 
 
 def test_deferred_sends_queue_the_frames_together() -> None:
-    # SYNC (0 bytes), three 8-byte TxPDO1 (position + velocity), three 4-byte RxPDO1 (controlword + current):
+    # SYNC (0 bytes), three 6-byte TxPDO1 (statusword + position), three 4-byte RxPDO1 (controlword + current):
     # queued together the RxPDOs follow each other on the wire, 90-ish us apart (a 4-byte frame with its
     # stuff bits and intermission); sent one by one each waits for the tick after the previous one's delivery.
     together_us, together_ends = _cycle_network(deferred=True)
@@ -101,8 +101,8 @@ def test_deferred_sends_queue_the_frames_together() -> None:
     assert len(together_ends) == 7
     rx_ends = together_ends[-3:]
     assert all(70 <= b - a <= 110 for a, b in zip(rx_ends, rx_ends[1:])), together_ends
-    # The whole cycle fits in 1 ms only when deferred. Its 0.72 ms of bus time come with the lockstep's tick
-    # rounding: the SYNC is taken off the bus at the next tick (+100 us), the TxPDOs cross it up to +475 us
-    # and reach the host at the tick after (+500 us), the RxPDOs follow from +600 to +858 us and the bus
+    # The whole cycle fits in 1 ms only when deferred. Its ~0.66 ms of bus time come with the lockstep's tick
+    # rounding: the SYNC is taken off the bus at the next tick (+100 us), the TxPDOs cross it up to ~+450 us
+    # and reach the host at the tick after (+500 us), the RxPDOs follow from +600 to ~+860 us and the bus
     # counts as settled at +1000 us. Sent one by one, each RxPDO waits for the previous one: +1200 us.
     assert together_us <= 1000 < apart_us, (together_us, apart_us)
