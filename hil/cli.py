@@ -47,6 +47,7 @@ Examples:
   {PROG} demo delta --out report-delta
   {PROG} emulate --scenario rehab3 --bus remote:ws://127.0.0.1:54701/ --serve-remote
   {PROG} host --scenario rehab3 --bus remote:ws://127.0.0.1:54701/
+  {PROG} commission scan --bus socketcan:can0
   {PROG} emulate --nodes 1,2,3 --bus socketcan:vcan0
   {PROG} emulate --nodes 1-3 --bus remote:ws://127.0.0.1:54701/ --serve-remote
   {PROG} remote-server --port 54701
@@ -318,6 +319,10 @@ def _build_parser() -> argparse.ArgumentParser:
     host.add_argument("--allow-real-bus", action="store_true", help="allow motion commands on a real CAN interface")
     host.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    from .commission.cli import add_parser as add_commission_parser
+
+    add_commission_parser(commands)
+
     server = commands.add_parser(
         "remote-server",
         help="host a python-can-remote server on a virtual channel",
@@ -573,6 +578,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _demo(args)
         if args.command == "host":
             return _host(args)
+        if args.command == "commission":
+            from .commission.cli import run as run_commission
+
+            return run_commission(args)
         if args.command == "reproduce":
             return _reproduce(args)
         return _remote_server(args)

@@ -35,7 +35,7 @@ from ..host import control_laws as laws
 from ..host import trajectories as traj
 from .schema import Scenario, ScenarioError
 
-__all__ = ["HostSide", "Machine", "SystemKit", "build_host", "build_machine", "Patient", "kit_for", "start_configuration"]
+__all__ = ["HostSide", "Machine", "scenario_motor", "SystemKit", "build_host", "build_machine", "Patient", "kit_for", "start_configuration"]
 
 Array = NDArray[np.float64]
 
@@ -133,7 +133,8 @@ def _scaled(plant: Plant, factors: dict[str, Any], where: str) -> Plant:
         raise ScenarioError(f"{where}: {exc}") from None
 
 
-def _motor(scenario: Scenario) -> MotorParameters:
+def scenario_motor(scenario: Scenario) -> MotorParameters:
+    """The true machine's motor: the system's catalogue motor with ``[drives.motor]`` applied."""
     nominal = kit_for(scenario).motor()
     if not scenario.drives.motor:
         return nominal
@@ -232,7 +233,7 @@ def build_machine(scenario: Scenario, *, storage: Any = None, record: bool = Tru
     """
     kit = kit_for(scenario)
     plant = _scaled(kit.make_plant(), dict(scenario.plant.scale), "plant.scale")
-    motor = _motor(scenario)
+    motor = scenario_motor(scenario)
     try:
         config = DriveConfig(motor=motor, supply_voltage_v=scenario.drives.supply_voltage_v)
     except ValueError as exc:

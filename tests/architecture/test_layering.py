@@ -65,7 +65,7 @@ def _all_modules() -> list[Path]:
 
 # python-can stays at the edge (DESIGN 5, STYLE 4.3): the bus adapters and the trace writer.
 CAN_ALLOWED_PREFIXES = ("hil/bus/", "hil/recorder.py")
-CANOPEN_ALLOWED_PREFIXES = ("hil/host/", "hil/demo.py", "canopen_dict/loader.py")
+CANOPEN_ALLOWED_PREFIXES = ("hil/host/", "hil/commission/", "hil/demo.py", "canopen_dict/loader.py")
 
 
 @pytest.mark.parametrize("path", _all_modules(), ids=lambda p: str(p.relative_to(ROOT)))

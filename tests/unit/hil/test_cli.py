@@ -176,3 +176,12 @@ def test_cli_subprocess_emulate() -> None:
     helped = subprocess.run([sys.executable, "-m", "hil.cli", "--help"], cwd=REPO_ROOT, env=env,
                             capture_output=True, text=True, timeout=60)
     assert helped.returncode == 0 and "virtual:CHANNEL" in helped.stdout
+
+
+def test_the_main_cli_dispatches_commission(capsys: pytest.CaptureFixture[str]) -> None:
+    # Wired into `epos-hil`: the real-bus refusal of a motion test, before any bus is opened.
+    code = main(["commission", "test", "current-step", "--bus", "socketcan:can0", "--node", "1",
+                 "--current-limit-ma", "2000", "--speed-limit-rpm", "3000"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and "refusing to command motion" in err and "--allow-real-bus" in err
+    assert main(["commission"]) == 2  # a sub-command is required
