@@ -218,6 +218,8 @@ def run_lockstep(
         except Exception as exc:
             if error is None:
                 error = f"shutdown failed: {type(exc).__name__}: {exc}"
+    except Exception as exc:  # the set-up failed (a drive refused its configuration): reported, not raised
+        error = f"set-up failed: {type(exc).__name__}: {exc}"
     finally:
         network.disconnect()
         recorder.close()
@@ -226,8 +228,8 @@ def run_lockstep(
     rows = min(len(record), sampler.rows)
     record = record.truncated(rows)
     kit = kit_for(scenario)
-    # The state the drives sampled at each SYNC (the history row that ends at that tick).
-    # The drives take the SYNC off the bus at the next tick and sample their shafts there.
+    # The true state where the drives sampled it: they take each SYNC off the bus at the next tick and sample
+    # their shafts there (the history row that ends at that tick).
     sync_us = run_start_us + np.round(record.bus_time_s * 1e6).astype(np.int64) + scheduler.tick_us
     q_true, qd_true = _states_at(machine, sync_us)
     x_true = np.array([kit.task_position(machine.plant, q) for q in q_true]).reshape(rows, 3)

@@ -286,3 +286,19 @@ def test_the_rrr_current_loop_gains_fit_its_winding() -> None:
         current.append(motor.current_a)
     assert max(current) < 1.02
     assert all(abs(i - 1.0) < 0.02 for i in current[4:])
+
+
+def test_a_set_up_that_fails_is_reported_not_raised(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # A drive that refuses its configuration (here the gains write, made to fail): the run ends before any
+    # cycle with the reason, nothing is raised, and the report is still written.
+    import hil.scenario.run as run_module
+
+    def refuse(node: object, gains: tuple[int, int]) -> None:
+        raise RuntimeError("node 1 refused 0x60F6:01")
+
+    monkeypatch.setattr(run_module, "write_current_gains", refuse)
+    result = run_lockstep(load_scenario("rehab3"), duration_s=0.01)
+    assert result.error == "set-up failed: RuntimeError: node 1 refused 0x60F6:01"
+    assert len(result.record) == 0 and not result.passed
+    write_report(result, tmp_path, plots=True)
+    assert "set-up failed" in json.loads((tmp_path / "summary.json").read_text())["error"]
