@@ -9,7 +9,9 @@ Order of work in one tick at time t (fixed, so runs are reproducible):
 1. power-on or a pending NMT reset: reload parameters, send the boot-up frame;
 2. frames received with a timestamp <= t, in arrival order: NMT commands, SYNC (which
    applies synchronous RxPDO data and samples synchronous TxPDOs), RxPDOs, SDO requests,
-   guarding RTRs and other nodes' heartbeats are latched or carried out;
+   guarding RTRs and other nodes' heartbeats are latched or carried out; an NMT command is
+   carried out at its place, after the SDO server has answered the requests latched before it
+   (in the NMT state they came in);
 3. the SDO server answers the requests (so an SDO write takes effect in this tick);
 4. NMT commands are carried out;
 5. the CiA 402 state machine applies the latest controlword;
@@ -41,6 +43,18 @@ the mechanics moves the shaft to t + 100 us and sets its state, then
 :meth:`EposDrive.finish_tick` (steps 7-8), so the 1 kHz tasks see the shaft after the tick as
 they do with the free shaft. :meth:`EposDrive.advance` runs whole ticks, with the shaft state as
 it was last set.
+
+The cost of a tick (issue #7; ``bench/drive_tick.py`` measures it). The current loop and the motor
+step run in every tick; the rest is skipped on the ticks where nothing can change it, with results
+bit for bit those of doing all of it every tick: the stored values the tick reads (0x6060, 0x2030,
+0x6410, 0x1005) are cached and re-read only when ``ObjectStore.revision`` says the store changed;
+the state machine runs only when :meth:`DeviceStateMachine.settled` says it has work (a controlword
+to apply, a timed step due, a ramp or a fault reaction in progress); the SDO server, NMT, guarding,
+the heartbeat consumer and producer and EMCY are called only when they have a request, a command,
+a deadline due or a frame waiting; the PDO service keeps its identifier lookups, its synchronous and
+event-driven TPDO lists and each mapping's layout from the last configuration. Enum members and flag
+bits used on these paths are module constants (reading a member through its class, or IntFlag
+arithmetic, costs about a microsecond on Python 3.11).
 """
 
 from __future__ import annotations
@@ -83,6 +97,7 @@ from .cia402.interpolated_position import InterpolatedPositionMode, IpmLimits, d
 from .cia402.modes import IMPLEMENTED_MODES, OperationMode
 from .cia402.profile_position import PositionProfileParameters, ProfilePositionMode
 from .cia402.profile_velocity import ProfileVelocityMode
+from .cia402.state_machine import POWER_STATES as _POWER_STATES
 from .cia402.state_machine import DeviceStateMachine
 from .cia402.words import State402, StatusWord
 from .control.current_limit import I2tLimiter
@@ -92,13 +107,46 @@ from .control.pi_velocity import PiVelocityController
 from .control.pid_position import PidPositionController
 from .errors import ConfigError
 from .faults import Reaction, lookup
-from .frames import NMT_COB_ID, NMT_ERROR_CONTROL_BASE, SDO_RX_BASE, CanFrame
+from .frames import NMT_COB_ID, NMT_ERROR_CONTROL_BASE, SDO_RX_BASE, CanFrame, is_restricted_can_id
 from .io import NEGATIVE_LIMIT_BIT, POSITIVE_LIMIT_BIT, DigitalInputs, SwitchLayout
 from .motor.dc_motor import DcMotor, MotorParameters
 from .motor.encoder import CurrentAverager, IncrementalEncoder, VelocityMeter
 from .motor.power_stage import PowerStage
 from .objdict import ObjectStore
 from .storage import MemoryStorage, ParameterStorage
+
+# Enum members as module constants: on Python 3.11 reading a member through its class (State402.FAULT) costs
+# about 0.5 us, too much for a path that runs at 10 kHz per drive.
+_NMT_OPERATIONAL = NmtState.OPERATIONAL
+_NMT_PRE_OPERATIONAL = NmtState.PRE_OPERATIONAL
+_NMT_STOPPED = NmtState.STOPPED
+_MODE_CURRENT = OperationMode.CURRENT
+_MODE_HOMING = OperationMode.HOMING
+_MODE_INTERPOLATED_POSITION = OperationMode.INTERPOLATED_POSITION
+_MODE_MASTER_ENCODER = OperationMode.MASTER_ENCODER
+_MODE_POSITION = OperationMode.POSITION
+_MODE_PROFILE_POSITION = OperationMode.PROFILE_POSITION
+_MODE_PROFILE_VELOCITY = OperationMode.PROFILE_VELOCITY
+_MODE_STEP_DIRECTION = OperationMode.STEP_DIRECTION
+_MODE_VELOCITY = OperationMode.VELOCITY
+_ST_FAULT = State402.FAULT
+_ST_FAULT_REACTION_ACTIVE_ENABLED = State402.FAULT_REACTION_ACTIVE_ENABLED
+_ST_MEASURE_INIT = State402.MEASURE_INIT
+_ST_OPERATION_ENABLED = State402.OPERATION_ENABLED
+_ST_QUICK_STOP_ACTIVE = State402.QUICK_STOP_ACTIVE
+_SW_FOLLOWING_ERROR = int(StatusWord.FOLLOWING_ERROR)
+_SW_INTERNAL_LIMIT_ACTIVE = int(StatusWord.INTERNAL_LIMIT_ACTIVE)
+_SW_POSITION_REFERENCED = int(StatusWord.POSITION_REFERENCED)
+_SW_TARGET_REACHED = int(StatusWord.TARGET_REACHED)
+_MODE_BY_VALUE = {int(m): m for m in OperationMode}
+# The same for the dictionary keys the tick re-reads (`EposDrive._refresh_tick_parameters`).
+_OD_MODES_OF_OPERATION = int(ODIndex.MODES_OF_OPERATION)
+_OD_COB_ID_SYNC = int(ODIndex.COB_ID_SYNC)
+_OD_CURRENT_MODE_SETTING_VALUE = int(ODIndex.CURRENT_MODE_SETTING_VALUE)
+_OD_MOTOR_DATA = int(ODIndex.MOTOR_DATA)
+_SUB_OUTPUT_CURRENT_LIMIT = int(MotorDataSub.OUTPUT_CURRENT_LIMIT)
+_SUB_CONTINUOUS_CURRENT_LIMIT = int(MotorDataSub.CONTINUOUS_CURRENT_LIMIT)
+_SUB_THERMAL_TIME_CONSTANT = int(MotorDataSub.THERMAL_TIME_CONSTANT_WINDING)
 
 TICK_US = 100  # current-loop period (10 kHz), the drive's base tick
 SLOW_TICK_US = 1000  # velocity / position loops and measurements (1 kHz)
@@ -114,15 +162,21 @@ _POSITIVE_LIMIT_ERROR = 0xFF07
 _SOFTWARE_LIMIT_ERROR = 0xFF09
 _IPM_ERROR = 0xFF0C
 _INT32_MIN, _INT32_MAX = -(1 << 31), (1 << 31) - 1  # 0x607D:01 / :02 values that switch a limit off
-_CURRENT_MODE = int(OperationMode.CURRENT)
+_CURRENT_MODE = int(_MODE_CURRENT)
 _POSITION_MODES = frozenset(
-    {OperationMode.POSITION, OperationMode.PROFILE_POSITION, OperationMode.HOMING, OperationMode.INTERPOLATED_POSITION}
+    {_MODE_POSITION, _MODE_PROFILE_POSITION, _MODE_HOMING, _MODE_INTERPOLATED_POSITION}
 )
 # Modes whose demand is checked against the software position limits 0x607D (homing is not: the
 # position is not referenced while it runs).
-_SOFT_LIMIT_MODES = frozenset({OperationMode.POSITION, OperationMode.PROFILE_POSITION, OperationMode.INTERPOLATED_POSITION})
-_VELOCITY_MODES = frozenset({OperationMode.VELOCITY, OperationMode.PROFILE_VELOCITY})
-_RAMP_STATES = frozenset({State402.QUICK_STOP_ACTIVE, State402.FAULT_REACTION_ACTIVE_ENABLED})
+_SOFT_LIMIT_MODES = frozenset({_MODE_POSITION, _MODE_PROFILE_POSITION, _MODE_INTERPOLATED_POSITION})
+_VELOCITY_MODES = frozenset({_MODE_VELOCITY, _MODE_PROFILE_VELOCITY})
+_RAMP_STATES = frozenset({_ST_QUICK_STOP_ACTIVE, _ST_FAULT_REACTION_ACTIVE_ENABLED})
+# The regulator parameter sets whose gains (not the feed-forward factors) must not be negative.
+_GAIN_INDICES = (
+    ODIndex.CURRENT_CONTROL_PARAMETER_SET,
+    ODIndex.VELOCITY_CONTROL_PARAMETER_SET,
+    ODIndex.POSITION_CONTROL_PARAMETER_SET,
+)
 # Which regulator produced the current demand last (for a bumpless change of regulator).
 _CURRENT, _VELOCITY, _POSITION = "current", "velocity", "position"
 
@@ -272,6 +326,17 @@ class EposDrive:
 
         self._inbound: list[CanFrame] = []
         self._next_tick_us = 0
+        self._error_control_id = NMT_ERROR_CONTROL_BASE + node_id
+        self._sdo_rx_id = SDO_RX_BASE + node_id
+        # Stored values the 10 kHz tick uses, cached per store revision (`_refresh_tick_parameters`).
+        self._tick_revision = -1
+        self._mode_value = 0
+        self._sync_can_id = 0
+        self._current_set_value_a = 0.0
+        self._peak_current_a = 0.0
+        self._continuous_current_a = 0.0
+        self._thermal_time_constant_s = 0.0
+        self._torque_constant_nm_a = self.config.motor.torque_constant_nm_a
         self._booted = False
         self._pending_reset: NmtCommand | None = None
         self.frames_ignored = 0
@@ -297,6 +362,9 @@ class EposDrive:
         store.add_listener(ODIndex.CONTROLWORD, lambda _sub, value: self._controlword_written(int(value)))
         store.add_validator(ODIndex.MODES_OF_OPERATION, self._validate_mode)
         store.add_validator(ODIndex.MOTION_PROFILE_TYPE, self._validate_profile_type)
+        for index in _GAIN_INDICES:
+            store.add_validator(index, self._validate_gain)
+        store.add_validator(ODIndex.COB_ID_SYNC, self._validate_sync_cob_id)
         store.add_listener(ODIndex.CURRENT_CONTROL_PARAMETER_SET, lambda _sub, _v: self._apply_current_gains())
         store.add_listener(ODIndex.VELOCITY_CONTROL_PARAMETER_SET, lambda _sub, _v: self._apply_velocity_gains())
         store.add_listener(ODIndex.POSITION_CONTROL_PARAMETER_SET, lambda _sub, _v: self._apply_position_gains())
@@ -321,7 +389,7 @@ class EposDrive:
             mode = OperationMode(int(value))
         except ValueError:
             raise SdoAbortError(SdoAbort.VALUE_RANGE, f"no operation mode {value}") from None
-        if mode in (OperationMode.MASTER_ENCODER, OperationMode.STEP_DIRECTION):
+        if mode in (_MODE_MASTER_ENCODER, _MODE_STEP_DIRECTION):
             # EPOS2-DEVIATION: the EPOS2 runs master encoder (-5) and step/direction (-6) from pulses on
             # its digital inputs, which the emulator does not wire. The value is a valid EPOS2 mode, so
             # "value range exceeded" (0x06090030) would be wrong; the drive's answer to a mode its
@@ -333,6 +401,22 @@ class EposDrive:
             # EPOS2-DEVIATION: diagnostic mode (-4) is maxon's GUI-only mode (listed by the gen-1
             # specification alone); it is refused as out of range.
             raise SdoAbortError(SdoAbort.VALUE_RANGE, f"operation mode {mode.name} not emulated")
+
+    @staticmethod
+    def _validate_gain(sub: int, value: int | bytes) -> None:
+        # [G1]: the regulator gains (INT16) range over 0..32767; a negative one is refused before it reaches a
+        # regulator. The feed-forward factors (UINT16) cannot be negative.
+        if isinstance(value, int) and value < 0:
+            raise SdoAbortError(SdoAbort.VALUE_RANGE, f"regulator gain (sub {sub}) {value}: 0..32767 only")
+
+    @staticmethod
+    def _validate_sync_cob_id(_sub: int, value: int | bytes) -> None:
+        # EPOS2-UNCONFIRMED: a COB-ID SYNC on a CAN-ID CiA 301 reserves (epos.frames.RESTRICTED_CAN_IDS) is
+        # refused with 0x06090030, as the PDO and EMCY COB-IDs are; bit 31 does not exempt it (a SYNC consumer
+        # has no "invalid" bit).
+        can_id = int(value) & 0x7FF
+        if is_restricted_can_id(can_id):
+            raise SdoAbortError(SdoAbort.VALUE_RANGE, f"CAN-ID 0x{can_id:03X} is restricted")
 
     @staticmethod
     def _validate_homing_method(_sub: int, value: int | bytes) -> None:
@@ -440,27 +524,27 @@ class EposDrive:
         return int(self.store.stored(ODIndex.MODES_OF_OPERATION))
 
     def _statusword(self) -> int:
-        extra = int(StatusWord.INTERNAL_LIMIT_ACTIVE) if self.i2t.active else 0
+        extra = _SW_INTERNAL_LIMIT_ACTIVE if self.i2t.active else 0
         sm = self.state_machine
         if self._following_error_latched:
-            extra |= StatusWord.FOLLOWING_ERROR
+            extra |= _SW_FOLLOWING_ERROR
         if sm.operation_enabled:
             running = self._running_mode
-            if running is OperationMode.PROFILE_POSITION:
+            if running is _MODE_PROFILE_POSITION:
                 extra |= self.profile_position.status_bits
-            elif running is OperationMode.PROFILE_VELOCITY:
+            elif running is _MODE_PROFILE_VELOCITY:
                 extra |= self.profile_velocity.status_bits
-            elif running is OperationMode.HOMING:
+            elif running is _MODE_HOMING:
                 extra |= self.homing.status_bits
-            elif running is OperationMode.INTERPOLATED_POSITION:
+            elif running is _MODE_INTERPOLATED_POSITION:
                 extra |= self.interpolated_position.status_bits
         elif sm.quick_stop_active and self._quick_stop_ramp_done:
             # EPOS2-UNCONFIRMED: target reached (bit 10) shown once the quick-stop ramp has ended, as
             # CiA 402 does for quick-stop option codes that stay in Quick Stop Active.
-            extra |= StatusWord.TARGET_REACHED
+            extra |= _SW_TARGET_REACHED
         if self.position_referenced:
-            extra |= StatusWord.POSITION_REFERENCED
-        return sm.statusword(remote=self.nmt.state is NmtState.OPERATIONAL, extra=int(extra))
+            extra |= _SW_POSITION_REFERENCED
+        return sm.statusword(remote=self.nmt.state is _NMT_OPERATIONAL, extra=int(extra))
 
     def _position_demand_qc(self) -> int:
         """0x6062: the demand of the position regulator (the actual position outside the position modes)."""
@@ -476,7 +560,7 @@ class EposDrive:
 
     def _controlword_written(self, value: int) -> None:
         mode = self._mode()
-        accept = self.state_machine.operation_enabled and mode == OperationMode.PROFILE_POSITION
+        accept = self.state_machine.operation_enabled and mode == _MODE_PROFILE_POSITION
         self.profile_position.controlword_written(value, accept=accept)
         self.homing.controlword_written(value)
         self.interpolated_position.controlword_written(value)
@@ -695,7 +779,7 @@ class EposDrive:
         self.pdo.configure()
         self.guarding.reset()
         self.heartbeat_consumer.reset()
-        self.nmt.state = NmtState.PRE_OPERATIONAL
+        self.nmt.state = _NMT_PRE_OPERATIONAL
         self._booted = True
         out.append(CanFrame(NMT_ERROR_CONTROL_BASE + self.node_id, b"\x00", timestamp_us=now_us))
         self.heartbeat.start(now_us)
@@ -710,11 +794,15 @@ class EposDrive:
             if not frame.rtr:
                 self.nmt.receive(frame.data)
                 # Carried out at once, in arrival order: a PDO, SYNC or SDO request that follows
-                # an NMT command in the same tick sees the new state, as on the real bus.
-                for command in self.nmt.take_commands():
+                # an NMT command in the same tick sees the new state, as on the real bus; the SDO
+                # requests that came before it are answered first, in the state they came in.
+                commands = self.nmt.take_commands()
+                if commands and self.sdo.requests_pending:
+                    out.extend(self.sdo.process_requests(now_us, enabled=state is not _NMT_STOPPED))
+                for command in commands:
                     self._nmt_command(command, now_us, out)
             return
-        if can_id == NMT_ERROR_CONTROL_BASE + self.node_id:
+        if can_id == self._error_control_id:
             if frame.rtr:
                 self.guarding.receive_rtr()
             return
@@ -722,17 +810,26 @@ class EposDrive:
             if not frame.rtr and frame.data:
                 self.heartbeat_consumer.heartbeat_received(can_id - NMT_ERROR_CONTROL_BASE, now_us)
             return
-        if state is NmtState.STOPPED:
+        if state is _NMT_STOPPED:
             return
-        if can_id == SDO_RX_BASE + self.node_id:
+        if can_id == self._sdo_rx_id:
             if not frame.rtr:
                 self.sdo.receive(frame)
             return
-        if can_id == int(self.store.stored(ODIndex.COB_ID_SYNC)) & 0x7FF and not frame.rtr:
-            if state is NmtState.OPERATIONAL:
+        if self._tick_revision == self.store.revision:
+            sync_id = self._sync_can_id
+        else:
+            sync_id = int(self.store.stored(_OD_COB_ID_SYNC)) & 0x7FF
+        if can_id == sync_id and not frame.rtr:
+            # CiA 301: a SYNC carries no data, or 1 byte with the SYNC counter.
+            # EPOS2-UNCONFIRMED: a frame of 2..8 bytes on the SYNC COB-ID is not a SYNC and is ignored without
+            # EMCY (the EPOS2 has no 0x1019 and its error table no 0x8240 "unexpected SYNC data length").
+            if len(frame.data) > 1:
+                self.frames_ignored += 1
+            elif state is _NMT_OPERATIONAL:
                 out.extend(self.pdo.on_sync(now_us))
             return
-        if state is NmtState.OPERATIONAL and self.pdo.handles(frame):
+        if state is _NMT_OPERATIONAL and self.pdo.handles(frame):
             self.pdo.receive(frame)
             return
         self.frames_ignored += 1
@@ -750,10 +847,15 @@ class EposDrive:
                 for frame in due:
                     self._dispatch(frame, now_us, out)
 
-        out.extend(self.sdo.advance(now_us, enabled=self.nmt.state is not NmtState.STOPPED))
+        # The SDO server has work only with a request latched or a transfer open (its time-out).
+        sdo = self.sdo
+        if sdo.requests_pending or sdo.transfer_open:
+            out.extend(sdo.advance(now_us, enabled=self.nmt.state is not _NMT_STOPPED))
 
-        for command in self.nmt.take_commands():
-            self._nmt_command(command, now_us, out)
+        nmt = self.nmt
+        if nmt.commands_pending:
+            for command in nmt.take_commands():
+                self._nmt_command(command, now_us, out)
 
         self._drive_step(now_us)
 
@@ -766,14 +868,29 @@ class EposDrive:
             self._slow_step(count)
             self._previous_count = count
 
-        operational = self.nmt.state is NmtState.OPERATIONAL
-        out.extend(self.pdo.advance(now_us, operational))
-        self.heartbeat_consumer.advance(now_us)
+        nmt_state = self.nmt.state
+        frames = self.pdo.advance(now_us, nmt_state is _NMT_OPERATIONAL)
+        if frames:
+            out += frames
+        # The error-control services are called only when they have something to do (their state says so);
+        # on the other ticks their advance would return nothing and change nothing.
+        consumer = self.heartbeat_consumer
+        if consumer.deadlines_us:
+            consumer.advance(now_us)
         # Guarding before EMCY, so that a life-guarding error goes out in the tick that detects it.
-        guarding = self.guarding.advance(now_us, self.nmt.state)
-        out.extend(self.emcy.advance(now_us, enabled=self.nmt.state is not NmtState.STOPPED))
-        out.extend(self.heartbeat.advance(now_us, self.nmt.state))
-        out.extend(guarding)
+        guarding = self.guarding
+        answers = None
+        if guarding.rtr_pending or guarding.life_deadline_us is not None:
+            answers = guarding.advance(now_us, nmt_state)
+        emcy = self.emcy
+        if emcy.pending:
+            out += emcy.advance(now_us, enabled=nmt_state is not _NMT_STOPPED)
+        heartbeat = self.heartbeat
+        due_us = heartbeat.next_us
+        if heartbeat.restart_pending or (due_us is not None and now_us >= due_us):
+            out += heartbeat.advance(now_us, nmt_state)
+        if answers:
+            out += answers
 
     def _nmt_command(self, command: NmtCommand, now_us: int, out: list[CanFrame]) -> None:
         if command in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
@@ -781,68 +898,86 @@ class EposDrive:
             self._boot(now_us, command, out)
             return
         new_state = {
-            NmtCommand.START: NmtState.OPERATIONAL,
-            NmtCommand.STOP: NmtState.STOPPED,
-            NmtCommand.ENTER_PRE_OPERATIONAL: NmtState.PRE_OPERATIONAL,
+            NmtCommand.START: _NMT_OPERATIONAL,
+            NmtCommand.STOP: _NMT_STOPPED,
+            NmtCommand.ENTER_PRE_OPERATIONAL: _NMT_PRE_OPERATIONAL,
         }[command]
-        entering = new_state is NmtState.OPERATIONAL and self.nmt.state is not NmtState.OPERATIONAL
+        entering = new_state is _NMT_OPERATIONAL and self.nmt.state is not _NMT_OPERATIONAL
         self.nmt.state = new_state
         if entering:
             self.pdo.on_enter_operational(now_us)
 
+    def _refresh_tick_parameters(self, revision: int) -> None:
+        """Re-read the stored values the 10 kHz tick uses (after any change of the store, ``store.revision``)."""
+        values = self.store.stored
+        self._mode_value = int(values(_OD_MODES_OF_OPERATION))
+        self._sync_can_id = int(values(_OD_COB_ID_SYNC)) & 0x7FF
+        self._current_set_value_a = ma_to_a(int(values(_OD_CURRENT_MODE_SETTING_VALUE)))
+        self._peak_current_a = ma_to_a(int(values(_OD_MOTOR_DATA, _SUB_OUTPUT_CURRENT_LIMIT)))
+        self._continuous_current_a = ma_to_a(int(values(_OD_MOTOR_DATA, _SUB_CONTINUOUS_CURRENT_LIMIT)))
+        self._thermal_time_constant_s = hundred_ms_to_s(int(values(_OD_MOTOR_DATA, _SUB_THERMAL_TIME_CONSTANT)))
+        self._tick_revision = revision
+
     def _drive_step(self, now_us: int) -> None:
-        """CiA 402 state machine and the 10 kHz current loop for one tick."""
+        """CiA 402 state machine and the 10 kHz current loop for one tick.
+
+        What it reads from the store is cached (:meth:`_refresh_tick_parameters`) and re-read only when the
+        store has changed; the state machine is advanced only when it has something to do
+        (:meth:`DeviceStateMachine.settled`).
+        """
+        revision = self.store.revision
+        if revision != self._tick_revision:
+            self._refresh_tick_parameters(revision)
         sm = self.state_machine
-        was_fault = sm.state is State402.FAULT
+        state = sm.state
         # The quick stop and the quick-stop fault reaction ramp down with 0x6085 through the
         # velocity loop in every mode (`_quick_stop_step`); the state machine is told when the
         # ramp has ended. A fault reported since the last tick has already changed the state.
-        if self._quick_stop_ramp is not None or sm.state in _RAMP_STATES:
+        if self._quick_stop_ramp is not None or state in _RAMP_STATES:
             self._track_quick_stop()
-        ramp_done = self._quick_stop_ramp_done
-        mode = self._mode()
-        sm.advance(
-            now_us,
-            quick_stop_done=ramp_done,
-            fault_reaction_done=ramp_done,
-            enable_allowed=mode in IMPLEMENTED_MODES,
-            fault_present=self._supply_error is not None,
-        )
-        if self._quick_stop_ramp is not None or sm.state in _RAMP_STATES:
-            self._track_quick_stop()
-        if was_fault and sm.state is not State402.FAULT:
-            self.emcy.clear()
-            self._following_error_latched = False
+        mode = self._mode_value
+        if not sm.settled(now_us):
+            was_fault = state is _ST_FAULT
+            ramp_done = self._quick_stop_ramp_done
+            sm.advance(
+                now_us,
+                quick_stop_done=ramp_done,
+                fault_reaction_done=ramp_done,
+                enable_allowed=mode in IMPLEMENTED_MODES,
+                fault_present=self._supply_error is not None,
+            )
+            state = sm.state
+            if self._quick_stop_ramp is not None or state in _RAMP_STATES:
+                self._track_quick_stop()
+            if was_fault and state is not _ST_FAULT:
+                self.emcy.clear()
+                self._following_error_latched = False
+            if self.store.revision != self._tick_revision:  # emcy.clear wrote 0x1001
+                self._refresh_tick_parameters(self.store.revision)
 
         motor = self.motor
         self.current_sample_a = measured = motor.current_a
         self.current_averager.update(measured)
-        if sm.power_enabled:
-            current_mode = mode == _CURRENT_MODE and sm.operation_enabled
+        if state in _POWER_STATES:
+            current_mode = mode == _CURRENT_MODE and state is _ST_OPERATION_ENABLED
             if current_mode:
-                demand_a = ma_to_a(int(self.store.stored(ODIndex.CURRENT_MODE_SETTING_VALUE)))
-            elif sm.state is State402.MEASURE_INIT:
+                demand_a = self._current_set_value_a
+            elif state is _ST_MEASURE_INIT:
                 demand_a = 0.0
             else:
                 demand_a = self.regulator_demand_a
-            store = self.store
-            limit_a = self.i2t.limit_a(
-                ma_to_a(int(store.stored(ODIndex.MOTOR_DATA, MotorDataSub.OUTPUT_CURRENT_LIMIT))),
-                ma_to_a(int(store.stored(ODIndex.MOTOR_DATA, MotorDataSub.CONTINUOUS_CURRENT_LIMIT))),
-                hundred_ms_to_s(int(store.stored(ODIndex.MOTOR_DATA, MotorDataSub.THERMAL_TIME_CONSTANT_WINDING))),
-            )
+            limit_a = self.i2t.limit_a(self._peak_current_a, self._continuous_current_a, self._thermal_time_constant_s)
             self._current_limit_a = limit_a
-            self.current_demand_a = max(-limit_a, min(limit_a, demand_a))
+            self.current_demand_a = demand_a = max(-limit_a, min(limit_a, demand_a))
             if current_mode:
-                self.regulator_demand_a = self.current_demand_a  # held if a quick stop takes over
-            self.power_stage.enabled = True
-            voltage = self.current_controller.update(
-                self.current_demand_a, measured, self.power_stage.supply_voltage_v
-            )
-            terminal_v = self.power_stage.terminal_voltage(voltage)
+                self.regulator_demand_a = demand_a  # held if a quick stop takes over
+            power_stage = self.power_stage
+            power_stage.enabled = True
+            voltage = self.current_controller.update(demand_a, measured, power_stage.supply_voltage_v)
+            terminal_v = power_stage.terminal_voltage(voltage)
             if self._external_shaft:
                 mean_a = motor.step_electrical(terminal_v, motor.omega_rad_s)
-                self._shaft_torque_nm = self.config.motor.torque_constant_nm_a * mean_a
+                self._shaft_torque_nm = self._torque_constant_nm_a * mean_a
             else:
                 motor.step(terminal_v, self.load_torque_nm)
                 if self._stops_rad is not None:
@@ -917,7 +1052,10 @@ class EposDrive:
                 self._stop_regulators()
             self.position_demand_rad = position_rad
             return
-        mode = OperationMode(self._mode())
+        value = self._mode_value if self._tick_revision == self.store.revision else self._mode()
+        mode = _MODE_BY_VALUE.get(value)
+        if mode is None:
+            mode = OperationMode(value)
         if mode is not self._running_mode:
             self._start_mode(mode, position_rad, measured_rad_s)
         if inputs & (NEGATIVE_LIMIT_BIT | POSITIVE_LIMIT_BIT) != self._limit_switch_latched:
@@ -949,18 +1087,18 @@ class EposDrive:
         # EPOS2-UNCONFIRMED: a mode started with the shaft outside 0x607D may move back in: the software
         # limit error is raised only when the demand or the actual position goes from inside to outside.
         self._soft_limit_latched = self._outside_software_limits(position_rad, position_rad)
-        if mode is OperationMode.PROFILE_POSITION:
+        if mode is _MODE_PROFILE_POSITION:
             self.profile_position.reset(position_rad)
-        elif mode is OperationMode.HOMING:
+        elif mode is _MODE_HOMING:
             self.homing.reset(position_rad)
-        elif mode is OperationMode.INTERPOLATED_POSITION:
+        elif mode is _MODE_INTERPOLATED_POSITION:
             self.interpolated_position.reset(position_rad)
-        elif mode is OperationMode.PROFILE_VELOCITY:
+        elif mode is _MODE_PROFILE_VELOCITY:
             # EPOS2-UNCONFIRMED: the velocity profile starts from the measured speed.
             self.profile_velocity.reset(measured_rad_s)
-        elif mode is OperationMode.POSITION:
+        elif mode is _MODE_POSITION:
             self.position_demand_rad = int(self.store.stored(ODIndex.POSITION_MODE_SETTING_VALUE)) * self._rad_per_qc
-        elif mode is OperationMode.VELOCITY:
+        elif mode is _MODE_VELOCITY:
             self.velocity_demand_rad_s = self._velocity_set_value_rad_s()
 
     def _acceleration_rad_s2(self, index: ODIndex) -> float:
@@ -983,11 +1121,11 @@ class EposDrive:
     def _position_step(self, mode: OperationMode, position_rad: float, count: int, inputs: int) -> None:
         store = self.store
         rad_per_qc = self._rad_per_qc
-        if mode is OperationMode.HOMING:
+        if mode is _MODE_HOMING:
             demand, velocity, acceleration, position_rad = self._homing_step(position_rad, count, inputs)
-        elif mode is OperationMode.INTERPOLATED_POSITION:
+        elif mode is _MODE_INTERPOLATED_POSITION:
             demand, velocity, acceleration = self._ipm_step()
-        elif mode is OperationMode.PROFILE_POSITION:
+        elif mode is _MODE_PROFILE_POSITION:
             window_qc = int(store.stored(ODIndex.POSITION_WINDOW))
             limit_rpm = min(int(store.stored(ODIndex.PROFILE_VELOCITY)), int(store.stored(ODIndex.MAX_PROFILE_VELOCITY)))
             # EPOS2-UNCONFIRMED: a profile velocity of 0 rpm is taken as 1 rpm rather than refused.
@@ -1119,7 +1257,7 @@ class EposDrive:
         active = inputs & (NEGATIVE_LIMIT_BIT | POSITIVE_LIMIT_BIT)
         rising = active & ~self._limit_switch_latched
         self._limit_switch_latched = active
-        if mode is OperationMode.HOMING:
+        if mode is _MODE_HOMING:
             return
         if rising & NEGATIVE_LIMIT_BIT:
             self.report_error(_NEGATIVE_LIMIT_ERROR)
@@ -1155,7 +1293,7 @@ class EposDrive:
 
     def _velocity_step(self, mode: OperationMode, measured_rad_s: float) -> None:
         store = self.store
-        if mode is OperationMode.PROFILE_VELOCITY:
+        if mode is _MODE_PROFILE_VELOCITY:
             limit_rpm = min(int(store.stored(ODIndex.MAX_PROFILE_VELOCITY)), self._max_speed_rpm())
             target_rpm = max(-limit_rpm, min(limit_rpm, int(store.stored(ODIndex.TARGET_VELOCITY))))
             actual_rpm = self.velocity_meter.rpm

@@ -14,6 +14,20 @@ SDO_TX_BASE = 0x580  # server -> client
 SDO_RX_BASE = 0x600  # client -> server
 NMT_ERROR_CONTROL_BASE = 0x700  # boot-up, heartbeat, node guarding
 
+#: CAN-IDs CiA 301 forbids for configurable communication objects (inclusive ranges): NMT and the reserved
+#: 0x001-0x07F, the reserved 0x101-0x180, the default SDO identifiers of nodes 1..127, the
+#: reserved 0x6E0-0x6FF, NMT error control and the reserved range above it (LSS included).
+RESTRICTED_CAN_IDS = ((0x000, 0x07F), (0x101, 0x180), (0x581, 0x5FF), (0x601, 0x67F), (0x6E0, 0x6FF), (0x701, 0x7FF))
+
+
+def is_restricted_can_id(can_id: int) -> bool:
+    """Whether CiA 301 reserves ``can_id`` for a predefined service (NMT, SYNC/TIME, SDO, LSS, error control).
+
+    The one rule for every configurable COB-ID: the PDOs (0x1400.., 0x1800..), EMCY 0x1014 and SYNC 0x1005
+    refuse a valid COB-ID on such an identifier with abort 0x06090030.
+    """
+    return any(low <= can_id <= high for low, high in RESTRICTED_CAN_IDS)
+
 
 @dataclass(frozen=True, slots=True)
 class CanFrame:

@@ -60,6 +60,10 @@ class ObjectStore:
         self._readers: dict[tuple[int, int], Reader] = {}
         self._validators: dict[int, list[Validator]] = {}
         self._listeners: dict[int, list[Listener]] = {}
+        #: Counts every change of a stored value (checked or unchecked write, load, reset to defaults), so that
+        #: a user may cache what it derives from stored values and recompute only when this has moved.
+        self.revision = 0
+        self._limits: dict[tuple[int, int], tuple[int, int]] = {}  # (min, max) of the entries written so far
         self.reset_to_defaults()
 
     # -- plumbing ---------------------------------------------------------------------------
@@ -109,6 +113,7 @@ class ObjectStore:
         """Store a value without checks or listeners (the drive updating its own objects)."""
         assert (index, subindex) in self._values, f"0x{index:04X}:{subindex:02X} not in dictionary"
         self._values[(index, subindex)] = value
+        self.revision += 1
 
     def stored(self, index: int, subindex: int = 0) -> Value:
         """The stored value, ignoring any reader."""
@@ -139,14 +144,19 @@ class ObjectStore:
 
     def write_checked(self, entry: EntrySpec, value: Value) -> None:
         """Range-check, validate, store and notify; raises :class:`SdoAbortError`."""
+        key = (entry.index, entry.subindex)
         if isinstance(value, int):
-            if value > entry.max_value:
+            limits = self._limits.get(key)
+            if limits is None:  # EntrySpec computes its limits on every access: keep them
+                limits = self._limits[key] = (entry.min_value, entry.max_value)
+            if value > limits[1]:
                 raise SdoAbortError(SdoAbort.VALUE_TOO_HIGH)
-            if value < entry.min_value:
+            if value < limits[0]:
                 raise SdoAbortError(SdoAbort.VALUE_TOO_LOW)
         for validator in self._validators.get(entry.index, ()):
             validator(entry.subindex, value)
-        self._values[(entry.index, entry.subindex)] = value
+        self._values[key] = value
+        self.revision += 1
         for listener in self._listeners.get(entry.index, ()):
             listener(entry.subindex, value)
 
@@ -170,6 +180,7 @@ class ObjectStore:
         for entry in self.spec.entries():
             if wanted is None or entry.index in wanted:
                 self._values[(entry.index, entry.subindex)] = entry.default
+        self.revision += 1
 
     def snapshot(self, indices: Iterable[int]) -> dict[tuple[int, int], Value]:
         """Stored values of the given objects (for store parameters)."""
@@ -187,6 +198,7 @@ class ObjectStore:
             if isinstance(value, int) and not entry.min_value <= value <= entry.max_value:
                 continue
             self._values[(index, subindex)] = value
+        self.revision += 1
 
     def data_type(self, index: int, subindex: int = 0) -> DataType:
         return self.spec.entry(index, subindex).data_type

@@ -5,7 +5,7 @@ from __future__ import annotations
 from canopen_dict.indices import ODIndex
 
 from ..faults import ErrorRegister
-from ..frames import CanFrame
+from ..frames import CanFrame, is_restricted_can_id
 from ..objdict import ObjectStore
 from .sdo_abort import SdoAbort, SdoAbortError
 
@@ -32,7 +32,13 @@ class EmcyProducer:
         self._store = store
         self._pending: list[tuple[int, int]] = []
         store.add_validator(ODIndex.ERROR_HISTORY, self._validate_history)
+        store.add_validator(ODIndex.COB_ID_EMCY, self._validate_cob_id)
         store.add_listener(ODIndex.ERROR_HISTORY, self._history_written)
+
+    @property
+    def pending(self) -> bool:
+        """Whether reported errors wait for :meth:`advance` to send them."""
+        return bool(self._pending)
 
     @property
     def error_register(self) -> int:
@@ -81,6 +87,14 @@ class EmcyProducer:
             store.set(ODIndex.ERROR_HISTORY, sub + 1, store.stored(ODIndex.ERROR_HISTORY, sub))
         store.set(ODIndex.ERROR_HISTORY, 1, code & 0xFFFF)
         store.set(ODIndex.ERROR_HISTORY, 0, min(count + 1, HISTORY_DEPTH))
+
+    @staticmethod
+    def _validate_cob_id(_subindex: int, value: int | bytes) -> None:
+        cob_id = int(value)
+        if not cob_id & COB_ID_INVALID and is_restricted_can_id(cob_id & 0x7FF):
+            # EPOS2-UNCONFIRMED: CiA 301 reserves these CAN-IDs (epos.frames.RESTRICTED_CAN_IDS); a valid EMCY
+            # COB-ID on one is refused with 0x06090030, as the PDO COB-IDs are.
+            raise SdoAbortError(SdoAbort.VALUE_RANGE, f"CAN-ID 0x{cob_id & 0x7FF:03X} is restricted")
 
     def _validate_history(self, subindex: int, value: int | bytes) -> None:
         if subindex == 0 and value != 0:

@@ -23,6 +23,14 @@ class NodeGuarding:
 
     Guarding and heartbeat are exclusive: with a producer heartbeat time set, guarding is
     off and RTRs are not answered.
+
+    Attributes
+    ----------
+    rtr_pending : bool
+        A guarding RTR waits for its answer.
+    life_deadline_us : int or None
+        End of the life time now running (None: life guarding not running). Both read-only: the
+        drive reads them to skip ``advance`` on the ticks where it would do nothing.
     """
 
     def __init__(self, store: ObjectStore, node_id: int, on_life_guard_error: Callable[[], None]) -> None:
@@ -30,15 +38,15 @@ class NodeGuarding:
         self._can_id = NMT_ERROR_CONTROL_BASE + node_id
         self._on_error = on_life_guard_error
         self._toggle = 0
-        self._pending_rtr = False
-        self._deadline_us: int | None = None
+        self.rtr_pending = False
+        self.life_deadline_us: int | None = None
 
     def reset(self) -> None:
         """Reset communication: CiA 301 starts the toggle bit at 0 again."""
         # EPOS2-UNCONFIRMED: the first toggle value is not stated; CiA 301 starts at 0.
         self._toggle = 0
-        self._pending_rtr = False
-        self._deadline_us = None
+        self.rtr_pending = False
+        self.life_deadline_us = None
 
     @property
     def _enabled(self) -> bool:
@@ -51,22 +59,22 @@ class NodeGuarding:
         return guard_ms * factor * US_PER_MS
 
     def receive_rtr(self) -> None:
-        self._pending_rtr = True
+        self.rtr_pending = True
 
     def advance(self, now_us: int, state: NmtState) -> list[CanFrame]:
         frames: list[CanFrame] = []
-        if self._pending_rtr:
-            self._pending_rtr = False
+        if self.rtr_pending:
+            self.rtr_pending = False
             if self._enabled:
                 frames.append(CanFrame(self._can_id, bytes([self._toggle | int(state)]), timestamp_us=now_us))
                 self._toggle ^= 0x80
                 life_us = self.life_time_us
-                self._deadline_us = now_us + life_us if life_us else None
-        if self._deadline_us is not None and now_us >= self._deadline_us:
-            self._deadline_us = None
+                self.life_deadline_us = now_us + life_us if life_us else None
+        if self.life_deadline_us is not None and now_us >= self.life_deadline_us:
+            self.life_deadline_us = None
             if self._enabled and self.life_time_us:
                 self._on_error()
         return frames
 
     def next_deadline_us(self) -> int | None:
-        return self._deadline_us
+        return self.life_deadline_us

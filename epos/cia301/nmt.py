@@ -49,6 +49,11 @@ class NmtSlave:
         except ValueError:
             return
 
+    @property
+    def commands_pending(self) -> bool:
+        """Whether commands wait for :meth:`take_commands`."""
+        return bool(self._pending)
+
     def take_commands(self) -> list[NmtCommand]:
         pending, self._pending = self._pending, []
         return pending

@@ -35,13 +35,14 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import NamedTuple
 
 from canopen_dict.indices import ODIndex, PdoCommunicationSub
 from canopen_dict.spec import EntrySpec, Value
 
 from ..errors import ConfigError, DictionaryError
-from ..frames import CanFrame
-from ..objdict import ObjectStore, encode_value
+from ..frames import CanFrame, is_restricted_can_id
+from ..objdict import ObjectStore
 from .nmt import NmtState
 from .sdo_abort import SdoAbort, SdoAbortError
 
@@ -97,13 +98,10 @@ TPDO_TRANSMISSION_TYPES = frozenset(
 )
 
 
-#: CAN-IDs CiA 301 forbids for configurable communication objects (inclusive ranges).
-RESTRICTED_CAN_IDS = ((0x000, 0x07F), (0x101, 0x180), (0x581, 0x5FF), (0x601, 0x67F), (0x6E0, 0x6FF), (0x701, 0x7FF))
-
-
-def is_restricted_can_id(can_id: int) -> bool:
-    """Whether CiA 301 reserves ``can_id`` (NMT, the SYNC/EMCY range, SDO, NMT error control, LSS)."""
-    return any(low <= can_id <= high for low, high in RESTRICTED_CAN_IDS)
+def _entry_size(entry: EntrySpec) -> int:
+    size = entry.size
+    assert size is not None, f"0x{entry.index:04X}:{entry.subindex:02X} has no fixed size"
+    return size
 
 
 def _as_int(value: Value) -> int:
@@ -228,23 +226,22 @@ class Tpdo:
         self.change_pending = False
 
 
-@dataclass(frozen=True, slots=True)
-class _RxData:
+# The latched items are named tuples: the receive path makes one per frame, and a frozen dataclass costs
+# several times more to build.
+class _RxData(NamedTuple):
     """A received RxPDO payload, already cut to the mapping's length."""
 
     rpdo_number: int
     data: bytes
 
 
-@dataclass(frozen=True, slots=True)
-class _RxError:
+class _RxError(NamedTuple):
     """A receive fault to report at the next advance."""
 
     emcy_code: int
 
 
-@dataclass(frozen=True, slots=True)
-class _RtrRequest:
+class _RtrRequest(NamedTuple):
     """A remote request for a TPDO that allows it."""
 
     tpdo_number: int
@@ -303,6 +300,14 @@ class PdoService:
         self._now_us = 0
         self._latched: list[_Latched] = []
         self._sync_rx: dict[int, _RxData] = {}
+        # Derived from the PDO parameters by `_loaded` each time they are read from the store.
+        self._rpdo_by_id: dict[int, Rpdo] = {}
+        self._tpdo_by_id: dict[int, Tpdo] = {}
+        self._sync_tpdos: tuple[Tpdo, ...] = ()
+        self._event_tpdos: tuple[Tpdo, ...] = ()
+        self._rx_layouts: tuple[tuple[tuple[EntrySpec, int], ...], ...] = ()
+        self._rx_sizes: tuple[int, ...] = ()
+        self._tx_layouts: tuple[tuple[tuple[int, int, int, bool], ...], ...] = ()
         self.rpdos: tuple[Rpdo, ...] = tuple(
             Rpdo(n, RPDO1_COMMUNICATION + n - 1, RPDO1_MAPPING + n - 1)
             for n in range(1, PDO_COUNT + 1)
@@ -356,7 +361,7 @@ class PdoService:
         """
         if frame.extended or frame.error:
             return False
-        return self._rpdo_for(frame.can_id) is not None or self._tpdo_for(frame.can_id) is not None
+        return frame.can_id in self._rpdo_by_id or frame.can_id in self._tpdo_by_id
 
     def receive(self, frame: CanFrame) -> None:
         """Latch a PDO frame; the work happens in :meth:`on_sync` and :meth:`advance`.
@@ -366,11 +371,11 @@ class PdoService:
         """
         if frame.extended or frame.error or self._nmt_state() is not NmtState.OPERATIONAL:
             return
-        rpdo = self._rpdo_for(frame.can_id)
+        rpdo = self._rpdo_by_id.get(frame.can_id)
         if rpdo is not None:
             if frame.rtr:
                 return
-            size = rpdo.size_bytes
+            size = self._rx_sizes[rpdo.number - 1]
             if len(frame.data) < size:
                 # [G1] 12.2.18: a short RxPDO is not processed and raises "CAN PDO length error".
                 self._latched.append(_RxError(EMCY_CAN_PDO_LENGTH))
@@ -385,7 +390,7 @@ class PdoService:
             else:
                 self._latched.append(item)
             return
-        tpdo = self._tpdo_for(frame.can_id)
+        tpdo = self._tpdo_by_id.get(frame.can_id)
         if tpdo is None:
             return
         if not frame.rtr:
@@ -417,11 +422,7 @@ class PdoService:
         self._sync_rx.clear()
         for item in pending:
             self._apply(item)
-        return [
-            self._transmit(tpdo, self._sample(tpdo), now_us, event=False)
-            for tpdo in self.tpdos
-            if tpdo.valid and tpdo.synchronous
-        ]
+        return [self._transmit(tpdo, self._sample(tpdo), now_us, event=False) for tpdo in self._sync_tpdos]
 
     def advance(self, now_us: int, operational: bool) -> list[CanFrame]:
         """Do the asynchronous PDO work due up to ``now_us``.
@@ -443,7 +444,17 @@ class PdoService:
         list of CanFrame
             Remote-request answers, then event-driven TPDOs (in PDO number order).
         """
-        self._tick(now_us)
+        assert now_us >= self._now_us, f"time went backwards: {now_us} < {self._now_us}"
+        self._now_us = now_us
+        # Fast paths (every tick): nothing latched and no event-driven TPDO to watch, or, outside Operational,
+        # nothing latched and the pending changes forgotten at the previous call already.
+        if not self._latched:
+            if operational:
+                if not self._event_tpdos:
+                    self._operational = True
+                    return []
+            elif not self._operational and not self._sync_rx:
+                return []
         self._operational = operational
         if not operational:
             self._drop_latched()
@@ -462,11 +473,10 @@ class PdoService:
                 frame = self._answer_rtr(self.tpdos[item.tpdo_number - 1], now_us)
                 if frame is not None:
                     frames.append(frame)
-        for tpdo in self.tpdos:
-            if tpdo.valid and tpdo.event_driven:
-                frame = self._check_event(tpdo, now_us)
-                if frame is not None:
-                    frames.append(frame)
+        for tpdo in self._event_tpdos:
+            frame = self._check_event(tpdo, now_us)
+            if frame is not None:
+                frames.append(frame)
         return frames
 
     def next_deadline_us(self) -> int | None:
@@ -495,31 +505,21 @@ class PdoService:
             return self._nmt_state_source()
         return NmtState.OPERATIONAL if self._operational else NmtState.PRE_OPERATIONAL
 
-    def _rpdo_for(self, can_id: int) -> Rpdo | None:
-        for rpdo in self.rpdos:
-            if rpdo.valid and rpdo.can_id == can_id:
-                return rpdo
-        return None
-
-    def _tpdo_for(self, can_id: int) -> Tpdo | None:
-        for tpdo in self.tpdos:
-            if tpdo.valid and tpdo.can_id == can_id:
-                return tpdo
-        return None
-
     def _apply(self, item: _RxData) -> None:
-        rpdo = self.rpdos[item.rpdo_number - 1]
+        pdo_write = self._store.pdo_write
+        data = item.data
         offset = 0
-        for entry in rpdo.entries:
-            size = entry.size
-            assert size is not None
-            self._store.pdo_write(entry, item.data[offset : offset + size])
+        for entry, size in self._rx_layouts[item.rpdo_number - 1]:
+            pdo_write(entry, data[offset : offset + size])
             offset += size
 
     def _sample(self, tpdo: Tpdo) -> bytes:
+        """The TPDO's payload now: each mapped value little-endian, as ``epos.objdict.encode_value`` encodes
+        the integer entries a mapping can hold."""
+        get = self._store.get
         return b"".join(
-            encode_value(entry, self._store.get(entry.index, entry.subindex))
-            for entry in tpdo.entries
+            get(index, subindex).to_bytes(size, "little", signed=signed)  # type: ignore[union-attr]
+            for index, subindex, size, signed in self._tx_layouts[tpdo.number - 1]
         )
 
     def _transmit(self, tpdo: Tpdo, data: bytes, now_us: int, *, event: bool) -> CanFrame:
@@ -597,11 +597,13 @@ class PdoService:
         for tpdo in self.tpdos:
             self._load(tpdo, strict=strict)
             tpdo.restart()
+        self._loaded()
 
     def _reload(self, pdo: Rpdo | Tpdo) -> None:
         """Re-read one PDO after a write to its records; a real change restarts it."""
         before = pdo.configuration()
         self._load(pdo, strict=False)
+        self._loaded()
         if pdo.configuration() == before:
             return
         if isinstance(pdo, Rpdo):
@@ -620,6 +622,29 @@ class PdoService:
                 for item in self._latched
                 if not (isinstance(item, _RtrRequest) and item.tpdo_number == pdo.number)
             ]
+
+    def _loaded(self) -> None:
+        """After PDO parameters were read from the store: the lookups the frame and tick paths use.
+
+        Which valid PDO each CAN-ID names (the lowest-numbered one, as a search in number order finds), the
+        valid synchronous and event-driven TPDOs, and each PDO's mapped entries with their sizes.
+        """
+        self._rpdo_by_id = {}
+        for rpdo in reversed(self.rpdos):
+            if rpdo.valid:
+                self._rpdo_by_id[rpdo.can_id] = rpdo
+        self._tpdo_by_id = {}
+        for tpdo in reversed(self.tpdos):
+            if tpdo.valid:
+                self._tpdo_by_id[tpdo.can_id] = tpdo
+        self._sync_tpdos = tuple(tpdo for tpdo in self.tpdos if tpdo.valid and tpdo.synchronous)
+        self._event_tpdos = tuple(tpdo for tpdo in self.tpdos if tpdo.valid and tpdo.event_driven)
+        self._rx_layouts = tuple(tuple((entry, _entry_size(entry)) for entry in rpdo.entries) for rpdo in self.rpdos)
+        self._rx_sizes = tuple(sum(size for _, size in layout) for layout in self._rx_layouts)
+        self._tx_layouts = tuple(
+            tuple((entry.index, entry.subindex, _entry_size(entry), entry.signed) for entry in tpdo.entries)
+            for tpdo in self.tpdos
+        )
 
     def _load(self, pdo: Rpdo | Tpdo, *, strict: bool) -> None:
         """Copy one PDO's parameters from the store.

@@ -249,6 +249,39 @@ class SdoServer:
             The responses, in the order of the requests, on :attr:`tx_cob_id` with
             8 data bytes and ``timestamp_us=now_us``; a timeout abort comes last.
         """
+        responses = self.process_requests(now_us, enabled=enabled)
+        if not enabled:
+            return responses
+        transfer = self._transfer
+        if transfer is not None and now_us >= transfer.deadline_us:
+            self._transfer = None
+            abort = SdoAbortError(SdoAbort.TIMEOUT)
+            responses.append(self._frame(self._abort_data(transfer.index, transfer.subindex, abort), now_us))
+        return responses
+
+    @property
+    def requests_pending(self) -> bool:
+        """Whether requests are latched and wait for :meth:`advance` (or :meth:`process_requests`)."""
+        return bool(self._requests)
+
+    def process_requests(self, now_us: int, *, enabled: bool = True) -> list[CanFrame]:
+        """Answer the requests latched so far, without checking the transfer timeout.
+
+        :meth:`advance` is this plus the timeout. The drive calls it alone when an NMT command arrives
+        in the same tick after SDO requests, so that they are answered in the NMT state they came in.
+
+        Parameters
+        ----------
+        now_us : int
+            Simulation time in microseconds; never less than at the previous call.
+        enabled : bool, optional
+            As for :meth:`advance`.
+
+        Returns
+        -------
+        list of CanFrame
+            The responses, in the order of the requests.
+        """
         assert now_us >= self._now_us, f"time went backwards: {now_us} < {self._now_us}"
         self._now_us = now_us
         if not enabled:
@@ -262,11 +295,6 @@ class SdoServer:
             answer = self._process(self._requests.popleft(), now_us)
             if answer is not None:
                 responses.append(self._frame(answer, now_us))
-        transfer = self._transfer
-        if transfer is not None and now_us >= transfer.deadline_us:
-            self._transfer = None
-            abort = SdoAbortError(SdoAbort.TIMEOUT)
-            responses.append(self._frame(self._abort_data(transfer.index, transfer.subindex, abort), now_us))
         return responses
 
     def next_deadline_us(self) -> int | None:

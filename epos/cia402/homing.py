@@ -110,6 +110,15 @@ class HomingParameters:
     current_threshold_a: float
 
 
+# Enum and flag members as module constants (flags as plain ints): on Python 3.11 reading a member
+# through its class, and IntFlag arithmetic, cost about a microsecond each, on paths run every tick or frame.
+_CW_HALT = int(ControlWord.HALT)
+_CW_HOMING_OPERATION_START = int(ControlWord.HOMING_OPERATION_START)
+_SW_HOMING_ATTAINED = int(StatusWord.HOMING_ATTAINED)
+_SW_HOMING_ERROR = int(StatusWord.HOMING_ERROR)
+_SW_TARGET_REACHED = int(StatusWord.TARGET_REACHED)
+
+
 class HomingMode:
     """The homing sequence at the 1 kHz sample; its demand goes to the position PID.
 
@@ -149,7 +158,7 @@ class HomingMode:
 
     def controlword_written(self, value: int) -> None:
         """Latch a 0 -> 1 change of bit 4 between writes (a start raised and lowered within 1 ms counts)."""
-        bit4 = bool(value & ControlWord.HOMING_OPERATION_START)
+        bit4 = bool(value & _CW_HOMING_OPERATION_START)
         if bit4 and not self._previous_bit4:
             self._start_latched = True
         self._previous_bit4 = bit4
@@ -171,11 +180,11 @@ class HomingMode:
         at_rest = self.demand_velocity == 0.0 and self._target_velocity == 0.0
         phase = self._phase
         if phase is _Phase.DONE:
-            return int(StatusWord.HOMING_ATTAINED | StatusWord.TARGET_REACHED)
+            return int(_SW_HOMING_ATTAINED | _SW_TARGET_REACHED)
         if phase is _Phase.ERROR:
-            return int(StatusWord.HOMING_ERROR | (StatusWord.TARGET_REACHED if at_rest else 0))
+            return int(_SW_HOMING_ERROR | (_SW_TARGET_REACHED if at_rest else 0))
         if phase is _Phase.IDLE:
-            return int(StatusWord.TARGET_REACHED) if at_rest else 0
+            return int(_SW_TARGET_REACHED) if at_rest else 0
         return 0
 
     # -- the sample -------------------------------------------------------------------------
@@ -209,8 +218,8 @@ class HomingMode:
         self.home_reached_rad = None
         self.reset_regulator = False
         start, self._start_latched = self._start_latched, False
-        bit4 = bool(controlword & ControlWord.HOMING_OPERATION_START)
-        halt = bool(controlword & ControlWord.HALT)
+        bit4 = bool(controlword & _CW_HOMING_OPERATION_START)
+        halt = bool(controlword & _CW_HALT)
         acceleration = params.acceleration_rad_s2
         phase = self._phase
         moving = phase in (_Phase.SEARCH, _Phase.APPROACH, _Phase.INDEX, _Phase.OFFSET)

@@ -76,6 +76,14 @@ class IpmLimits:
     overflow_warning: int  # 0x20C4:03
 
 
+# Enum and flag members as module constants (flags as plain ints): on Python 3.11 reading a member
+# through its class, and IntFlag arithmetic, cost about a microsecond each, on paths run every tick or frame.
+_CW_ENABLE_IP_MODE = int(ControlWord.ENABLE_IP_MODE)
+_CW_HALT = int(ControlWord.HALT)
+_SW_IP_MODE_ACTIVE = int(StatusWord.IP_MODE_ACTIVE)
+_SW_TARGET_REACHED = int(StatusWord.TARGET_REACHED)
+
+
 class InterpolatedPositionMode:
     """The PVT buffer and its interpolation at the 1 kHz sample.
 
@@ -180,7 +188,7 @@ class InterpolatedPositionMode:
 
     def controlword_written(self, value: int) -> None:
         """Latch a rising edge of bit 4 (enable IP mode); a falling edge disarms it."""
-        bit4 = bool(value & ControlWord.ENABLE_IP_MODE)
+        bit4 = bool(value & _CW_ENABLE_IP_MODE)
         if bit4 and not self._previous_bit4:
             self._armed = True
         elif not bit4:
@@ -195,9 +203,9 @@ class InterpolatedPositionMode:
         a running trajectory, as after its normal end.
         """
         if self.active:
-            return int(StatusWord.IP_MODE_ACTIVE)
+            return int(_SW_IP_MODE_ACTIVE)
         if self.demand_velocity == 0.0 and self._stop is None:
-            return int(StatusWord.TARGET_REACHED)
+            return int(_SW_TARGET_REACHED)
         return 0
 
     def step(self, controlword: int, limits: IpmLimits) -> bool:
@@ -207,8 +215,8 @@ class InterpolatedPositionMode:
         inactive, the demand ramps to rest with 0x6084 (the reference leaves halt in IPM open).
         """
         self.error_raised = False
-        halt = bool(controlword & ControlWord.HALT)
-        bit4 = bool(controlword & ControlWord.ENABLE_IP_MODE)
+        halt = bool(controlword & _CW_HALT)
+        bit4 = bool(controlword & _CW_ENABLE_IP_MODE)
         if self.active and (halt or not bit4):
             self._interrupt(limits.deceleration)
         elif (

@@ -88,6 +88,16 @@ class _SetPoint:
     relative: bool
 
 
+# Enum and flag members as module constants (flags as plain ints): on Python 3.11 reading a member
+# through its class, and IntFlag arithmetic, cost about a microsecond each, on paths run every tick or frame.
+_CW_ABS_REL = int(ControlWord.ABS_REL)
+_CW_CHANGE_SET_IMMEDIATELY = int(ControlWord.CHANGE_SET_IMMEDIATELY)
+_CW_HALT = int(ControlWord.HALT)
+_CW_NEW_SET_POINT = int(ControlWord.NEW_SET_POINT)
+_SW_SET_POINT_ACKNOWLEDGE = int(StatusWord.SET_POINT_ACKNOWLEDGE)
+_SW_TARGET_REACHED = int(StatusWord.TARGET_REACHED)
+
+
 class ProfilePositionMode:
     """Profile Position Mode, mode 1, sampled at the 1 kHz regulator rate.
 
@@ -166,11 +176,11 @@ class ProfilePositionMode:
         With ``accept`` False (the drive is not running the mode) only the level of bit 4 is noted,
         so that an edge needs a 0 -> 1 change seen while the mode runs.
         """
-        bit4 = bool(controlword & ControlWord.NEW_SET_POINT)
+        bit4 = bool(controlword & _CW_NEW_SET_POINT)
         if bit4 and not self._bit4 and accept:
             self._edge = _SetPoint(
-                bool(controlword & ControlWord.CHANGE_SET_IMMEDIATELY),
-                bool(controlword & ControlWord.ABS_REL),
+                bool(controlword & _CW_CHANGE_SET_IMMEDIATELY),
+                bool(controlword & _CW_ABS_REL),
             )
         self._bit4 = bit4
 
@@ -196,7 +206,7 @@ class ProfilePositionMode:
         t_s = (self._sample - self._plan_start) * self._period_s
         position, velocity, _ = self._trajectory.sample(t_s)
 
-        halt = bool(controlword & ControlWord.HALT)
+        halt = bool(controlword & _CW_HALT)
         if halt and not self._halted:
             self._halted = True
             self._plan(Trajectory.stop(position, velocity, params.deceleration, params.shape))
@@ -220,7 +230,7 @@ class ProfilePositionMode:
             else:
                 self._move_active = False
 
-        if not controlword & ControlWord.NEW_SET_POINT and self._pending is None:
+        if not controlword & _CW_NEW_SET_POINT and self._pending is None:
             self._acknowledge = False
 
         self.demand_position, self.demand_velocity, self.demand_acceleration = self._trajectory.sample(t_s)
@@ -242,9 +252,9 @@ class ProfilePositionMode:
     @property
     def status_bits(self) -> int:
         """Statusword bits 10 (target reached) and 12 (set-point acknowledge)."""
-        bits = StatusWord.TARGET_REACHED if self._target_reached else 0
+        bits = _SW_TARGET_REACHED if self._target_reached else 0
         if self._acknowledge:
-            bits |= StatusWord.SET_POINT_ACKNOWLEDGE
+            bits |= _SW_SET_POINT_ACKNOWLEDGE
         return int(bits)
 
     @property

@@ -16,6 +16,13 @@ from epos.control.motion_profile import ProfileShape, Trajectory
 __all__ = ["ProfileVelocityMode"]
 
 
+# Enum and flag members as module constants (flags as plain ints): on Python 3.11 reading a member
+# through its class, and IntFlag arithmetic, cost about a microsecond each, on paths run every tick or frame.
+_CW_HALT = int(ControlWord.HALT)
+_SW_SPEED_ZERO = int(StatusWord.SPEED_ZERO)
+_SW_TARGET_REACHED = int(StatusWord.TARGET_REACHED)
+
+
 class ProfileVelocityMode:
     """Profile Velocity Mode, mode 3, sampled at the 1 kHz regulator rate.
 
@@ -88,7 +95,7 @@ class ProfileVelocityMode:
         speed_zero : bool
             The actual velocity is zero.
         """
-        halted = bool(controlword & ControlWord.HALT)
+        halted = bool(controlword & _CW_HALT)
         effective = 0.0 if halted else target
         t_s = (self._sample - self._plan_start) * self._period_s
         plan = (effective, acceleration, deceleration, shape)
@@ -107,9 +114,9 @@ class ProfileVelocityMode:
     @property
     def status_bits(self) -> int:
         """Statusword bits 10 (target reached) and 12 (speed is zero)."""
-        bits = StatusWord.TARGET_REACHED if self._target_reached else 0
+        bits = _SW_TARGET_REACHED if self._target_reached else 0
         if self._speed_zero:
-            bits |= StatusWord.SPEED_ZERO
+            bits |= _SW_SPEED_ZERO
         return int(bits)
 
     @property

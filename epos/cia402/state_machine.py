@@ -94,13 +94,41 @@ _DEAF_STATES: Final[frozenset[State402]] = frozenset(
     {_S.NOT_READY_TO_SWITCH_ON, _S.FAULT_REACTION_ACTIVE_DISABLED, _S.FAULT_REACTION_ACTIVE_ENABLED}
 )
 
+# States in which `advance` may act on the caller's reports alone (or, Start, does nothing at all): see `settled`.
+_UNSETTLED_STATES: Final[frozenset[State402]] = frozenset(
+    {_S.START, _S.FAULT_REACTION_ACTIVE_DISABLED, _S.FAULT_REACTION_ACTIVE_ENABLED, _S.QUICK_STOP_ACTIVE}
+)
+
 _POWER_STATES: Final[frozenset[State402]] = frozenset(
     {_S.OPERATION_ENABLED, _S.QUICK_STOP_ACTIVE, _S.FAULT_REACTION_ACTIVE_ENABLED, _S.MEASURE_INIT}
 )
 
+_REMOTE_BIT: Final[int] = int(StatusWord.REMOTE)  # a plain int: IntFlag arithmetic is slow on Python 3.11
+
+#: The states with the power stage on (:attr:`DeviceStateMachine.power_enabled`).
+POWER_STATES: Final = _POWER_STATES
+
 _FAULT_STATES: Final[frozenset[State402]] = frozenset(
     {_S.FAULT, _S.FAULT_REACTION_ACTIVE_DISABLED, _S.FAULT_REACTION_ACTIVE_ENABLED}
 )
+
+
+# Enum and flag members as module constants (flags as plain ints): on Python 3.11 reading a member
+# through its class, and IntFlag arithmetic, cost about a microsecond each, on paths run every tick or frame.
+_CMD_ENABLE_OPERATION = Command.ENABLE_OPERATION
+_CW_FAULT_RESET = int(ControlWord.FAULT_RESET)
+_ST_FAULT = State402.FAULT
+_ST_FAULT_REACTION_ACTIVE_DISABLED = State402.FAULT_REACTION_ACTIVE_DISABLED
+_ST_FAULT_REACTION_ACTIVE_ENABLED = State402.FAULT_REACTION_ACTIVE_ENABLED
+_ST_MEASURE_INIT = State402.MEASURE_INIT
+_ST_NOT_READY_TO_SWITCH_ON = State402.NOT_READY_TO_SWITCH_ON
+_ST_OPERATION_ENABLED = State402.OPERATION_ENABLED
+_ST_QUICK_STOP_ACTIVE = State402.QUICK_STOP_ACTIVE
+_ST_READY_TO_SWITCH_ON = State402.READY_TO_SWITCH_ON
+_ST_REFRESH = State402.REFRESH
+_ST_START = State402.START
+_ST_SWITCHED_ON = State402.SWITCHED_ON
+_ST_SWITCH_ON_DISABLED = State402.SWITCH_ON_DISABLED
 
 
 class DeviceStateMachine:
@@ -166,7 +194,7 @@ class DeviceStateMachine:
                 )
         self._refresh_us = refresh_us
         self._measure_init_us = measure_init_us
-        self._state = State402.START
+        self._state = _ST_START
         self._controlword = 0
         self._command_pending = False
         self._fault_reset_edge = False
@@ -194,11 +222,11 @@ class DeviceStateMachine:
         ValueError
             If ``now_us`` is earlier than a time given before.
         """
-        if self._state is not State402.START:
+        if self._state is not _ST_START:
             raise RuntimeError(f"boot() needs the Start state, the machine is in {self._state.name}")
         self._set_time(now_us)
-        self._enter(State402.NOT_READY_TO_SWITCH_ON, 0, now_us)
-        self._enter(State402.SWITCH_ON_DISABLED, 1, now_us)
+        self._enter(_ST_NOT_READY_TO_SWITCH_ON, 0, now_us)
+        self._enter(_ST_SWITCH_ON_DISABLED, 1, now_us)
 
     def write_controlword(self, value: int) -> None:
         """Latch a write of the controlword, OD 0x6040; the next `advance` acts on it.
@@ -218,7 +246,7 @@ class DeviceStateMachine:
         """
         if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 0xFFFF:
             raise ValueError(f"controlword 0x6040 must be 0..0xFFFF, got {value!r}")
-        if value & ControlWord.FAULT_RESET and not self._controlword & ControlWord.FAULT_RESET:
+        if value & _CW_FAULT_RESET and not self._controlword & _CW_FAULT_RESET:
             self._fault_reset_edge = True
         self._controlword = value
         self._command_pending = True
@@ -256,23 +284,23 @@ class DeviceStateMachine:
         ends the ramp at once.
         """
         state = self._state
-        if state is State402.START:
+        if state is _ST_START:
             raise RuntimeError("raise_fault() before boot(): the machine is in Start")
         self._command_pending = False
         self._fault_reset_edge = False
         at_us = self._current_time()
-        if state in (State402.FAULT, State402.FAULT_REACTION_ACTIVE_DISABLED):
+        if state in (_ST_FAULT, _ST_FAULT_REACTION_ACTIVE_DISABLED):
             return
-        if state is State402.FAULT_REACTION_ACTIVE_ENABLED:
+        if state is _ST_FAULT_REACTION_ACTIVE_ENABLED:
             if not quick_stop:
-                self._enter(State402.FAULT, 18, at_us)
+                self._enter(_ST_FAULT, 18, at_us)
             return
-        if state in (State402.OPERATION_ENABLED, State402.QUICK_STOP_ACTIVE):
-            self._enter(State402.FAULT_REACTION_ACTIVE_ENABLED, 17, at_us)
+        if state in (_ST_OPERATION_ENABLED, _ST_QUICK_STOP_ACTIVE):
+            self._enter(_ST_FAULT_REACTION_ACTIVE_ENABLED, 17, at_us)
             if not quick_stop:
-                self._enter(State402.FAULT, 18, at_us)
+                self._enter(_ST_FAULT, 18, at_us)
             return
-        self._enter(State402.FAULT_REACTION_ACTIVE_DISABLED, 13, at_us)
+        self._enter(_ST_FAULT_REACTION_ACTIVE_DISABLED, 13, at_us)
 
     def reset(self) -> None:
         """NMT Reset Node: transition 19 to Start; the controlword returns to 0.
@@ -282,7 +310,7 @@ class DeviceStateMachine:
         self._controlword = 0
         self._command_pending = False
         self._fault_reset_edge = False
-        self._enter(State402.START, 19, self._now_us)
+        self._enter(_ST_START, 19, self._now_us)
 
     def advance(
         self,
@@ -321,18 +349,43 @@ class DeviceStateMachine:
             If ``now_us`` is earlier than a time given before.
         """
         self._set_time(now_us)
-        if self._state is State402.START:
+        if self._state is _ST_START:
             # Before boot there is nothing to run; a controlword latched now acts after boot().
             return
         if self._command_pending and self._state not in _DEFERRING_STATES:
             self._apply_controlword(now_us, enable_allowed=enable_allowed, fault_present=fault_present)
-        if self._state is State402.FAULT_REACTION_ACTIVE_DISABLED:
-            self._enter(State402.FAULT, 14, now_us)
-        elif self._state is State402.FAULT_REACTION_ACTIVE_ENABLED and fault_reaction_done:
-            self._enter(State402.FAULT, 18, now_us)
-        elif self._state is State402.QUICK_STOP_ACTIVE and quick_stop_done:
+        if self._state is _ST_FAULT_REACTION_ACTIVE_DISABLED:
+            self._enter(_ST_FAULT, 14, now_us)
+        elif self._state is _ST_FAULT_REACTION_ACTIVE_ENABLED and fault_reaction_done:
+            self._enter(_ST_FAULT, 18, now_us)
+        elif self._state is _ST_QUICK_STOP_ACTIVE and quick_stop_done:
             self._quick_stop_ramp_done = True
         self._advance_enable_sequence(now_us)
+
+    def settled(self, now_us: int) -> bool:
+        """Take the time ``now_us`` and say whether :meth:`advance` would change nothing at it, whatever its flags.
+
+        True when no controlword waits to be applied, no timed step (Refresh, Measure Init) is due, and the
+        state is none whose work depends on the caller's reports (Fault Reaction Active, Quick Stop Active).
+        The drive calls it every tick and skips :meth:`advance` when it is True; the time is taken either way,
+        so a fault raised later in the tick is stamped as it would be after :meth:`advance`.
+
+        Raises
+        ------
+        ValueError
+            If ``now_us`` is earlier than a time given before.
+        """
+        last = self._now_us
+        if last is not None and now_us < last:
+            raise ValueError(f"time went backwards: {now_us} us after {last} us")
+        self._now_us = now_us
+        state = self._state
+        if state in _UNSETTLED_STATES:
+            return state is _ST_START
+        if self._command_pending and state not in _DEFERRING_STATES:
+            return False
+        deadline = self._deadline_us
+        return deadline is None or deadline > now_us
 
     # ---------------------------------------------------------------------------------- outputs
 
@@ -364,7 +417,7 @@ class DeviceStateMachine:
             )
         value = self._state.statusword_pattern | extra
         if remote:
-            value |= StatusWord.REMOTE
+            value |= _REMOTE_BIT
         return int(value)
 
     def next_deadline_us(self) -> int | None:
@@ -378,9 +431,9 @@ class DeviceStateMachine:
             or None when only new input (a write, a fault, a caller report) can change the state.
         """
         state = self._state
-        if state is State402.START:
+        if state is _ST_START:
             return None
-        due_now = state is State402.FAULT_REACTION_ACTIVE_DISABLED or (
+        due_now = state is _ST_FAULT_REACTION_ACTIVE_DISABLED or (
             self._command_pending and state not in _DEFERRING_STATES
         )
         if due_now:
@@ -400,13 +453,13 @@ class DeviceStateMachine:
     @property
     def power_enabled(self) -> bool:
         """The power stage is on: Operation Enabled, Quick Stop Active, Fault Reaction Active
-        (enabled) or Measure Init."""
+        (enabled) or Measure Init (:data:`POWER_STATES`)."""
         return self._state in _POWER_STATES
 
     @property
     def operation_enabled(self) -> bool:
         """The state is Operation Enabled: the operation mode drives the motor."""
-        return self._state is State402.OPERATION_ENABLED
+        return self._state is _ST_OPERATION_ENABLED
 
     @property
     def in_fault(self) -> bool:
@@ -416,7 +469,7 @@ class DeviceStateMachine:
     @property
     def quick_stop_active(self) -> bool:
         """The state is Quick Stop Active."""
-        return self._state is State402.QUICK_STOP_ACTIVE
+        return self._state is _ST_QUICK_STOP_ACTIVE
 
     @property
     def quick_stop_ramp_active(self) -> bool:
@@ -425,14 +478,14 @@ class DeviceStateMachine:
         True in Fault Reaction Active (enabled), and in Quick Stop Active until the caller reports
         ``quick_stop_done``.
         """
-        if self._state is State402.FAULT_REACTION_ACTIVE_ENABLED:
+        if self._state is _ST_FAULT_REACTION_ACTIVE_ENABLED:
             return True
-        return self._state is State402.QUICK_STOP_ACTIVE and not self._quick_stop_ramp_done
+        return self._state is _ST_QUICK_STOP_ACTIVE and not self._quick_stop_ramp_done
 
     @property
     def quick_stop_ramp_done(self) -> bool:
         """In Quick Stop Active, the caller has reported the motor at rest."""
-        return self._state is State402.QUICK_STOP_ACTIVE and self._quick_stop_ramp_done
+        return self._state is _ST_QUICK_STOP_ACTIVE and self._quick_stop_ramp_done
 
     @property
     def last_transition(self) -> int | None:
@@ -475,10 +528,10 @@ class DeviceStateMachine:
         self._state_since_us = at_us
         self._log.append(transition)
         self._quick_stop_ramp_done = False
-        if state is State402.REFRESH:
+        if state is _ST_REFRESH:
             assert at_us is not None
             self._deadline_us = at_us + self._refresh_us
-        elif state is State402.MEASURE_INIT:
+        elif state is _ST_MEASURE_INIT:
             assert at_us is not None
             self._deadline_us = at_us + self._measure_init_us
         else:
@@ -491,17 +544,17 @@ class DeviceStateMachine:
         state = self._state
         if state in _DEAF_STATES:
             return
-        if fault_reset_edge and state is State402.FAULT:
+        if fault_reset_edge and state is _ST_FAULT:
             if not fault_present:
-                self._enter(State402.SWITCH_ON_DISABLED, 15, now_us)
+                self._enter(_ST_SWITCH_ON_DISABLED, 15, now_us)
             return
         command = decode_command(self._controlword)
         if command is None:
             return
-        if state is State402.READY_TO_SWITCH_ON and command is Command.ENABLE_OPERATION:
+        if state is _ST_READY_TO_SWITCH_ON and command is _CMD_ENABLE_OPERATION:
             # [G1]: Switch On + Enable Operation passes through Switched On on its own (3 then 4).
-            self._enter(State402.SWITCHED_ON, 3, now_us)
-            state = State402.SWITCHED_ON
+            self._enter(_ST_SWITCHED_ON, 3, now_us)
+            state = _ST_SWITCHED_ON
         target = _COMMAND_TRANSITIONS.get((state, command))
         if target is None:
             return
@@ -514,7 +567,7 @@ class DeviceStateMachine:
         # Catch up on both timed steps at their exact times, even if advance() is called late.
         while self._deadline_us is not None and self._deadline_us <= now_us:
             at_us = self._deadline_us
-            if self._state is State402.REFRESH:
-                self._enter(State402.MEASURE_INIT, 20, at_us)
+            if self._state is _ST_REFRESH:
+                self._enter(_ST_MEASURE_INIT, 20, at_us)
             else:
-                self._enter(State402.OPERATION_ENABLED, 21, at_us)
+                self._enter(_ST_OPERATION_ENABLED, 21, at_us)

@@ -221,6 +221,20 @@ class Command(Enum):
         return controlword & self.mask == self.pattern
 
 
+# Enum and flag members as module constants (flags as plain ints): on Python 3.11 reading a member
+# through its class, and IntFlag arithmetic, cost about a microsecond each, on paths run every tick or frame.
+_CMD_DISABLE_VOLTAGE = Command.DISABLE_VOLTAGE
+_CMD_ENABLE_OPERATION = Command.ENABLE_OPERATION
+_CMD_QUICK_STOP = Command.QUICK_STOP
+_CMD_SHUTDOWN = Command.SHUTDOWN
+_CMD_SWITCH_ON = Command.SWITCH_ON
+_CW_ENABLE_OPERATION = int(ControlWord.ENABLE_OPERATION)
+_CW_ENABLE_VOLTAGE = int(ControlWord.ENABLE_VOLTAGE)
+_CW_FAULT_RESET = int(ControlWord.FAULT_RESET)
+_CW_QUICK_STOP = int(ControlWord.QUICK_STOP)
+_CW_SWITCH_ON = int(ControlWord.SWITCH_ON)
+
+
 def decode_command(controlword: int) -> Command | None:
     """Decode the device-control command of a controlword, OD 0x6040.
 
@@ -243,14 +257,14 @@ def decode_command(controlword: int) -> Command | None:
     """
     if not 0 <= controlword <= 0xFFFF:
         raise ValueError(f"controlword 0x6040 must be 0..0xFFFF, got {controlword!r}")
-    if controlword & ControlWord.FAULT_RESET:
+    if controlword & _CW_FAULT_RESET:
         return None
-    if not controlword & ControlWord.ENABLE_VOLTAGE:
-        return Command.DISABLE_VOLTAGE
-    if not controlword & ControlWord.QUICK_STOP:
-        return Command.QUICK_STOP
-    if not controlword & ControlWord.SWITCH_ON:
-        return Command.SHUTDOWN
-    if not controlword & ControlWord.ENABLE_OPERATION:
-        return Command.SWITCH_ON
-    return Command.ENABLE_OPERATION
+    if not controlword & _CW_ENABLE_VOLTAGE:
+        return _CMD_DISABLE_VOLTAGE
+    if not controlword & _CW_QUICK_STOP:
+        return _CMD_QUICK_STOP
+    if not controlword & _CW_SWITCH_ON:
+        return _CMD_SHUTDOWN
+    if not controlword & _CW_ENABLE_OPERATION:
+        return _CMD_SWITCH_ON
+    return _CMD_ENABLE_OPERATION

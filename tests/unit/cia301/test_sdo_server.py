@@ -666,3 +666,17 @@ def test_sdo_time_going_backwards_is_asserted() -> None:
     server.advance(1_000)
     with pytest.raises(AssertionError, match="backwards"):
         server.advance(999)
+
+
+def test_process_requests_answers_latched_requests_without_the_timeout() -> None:
+    """What the drive runs before an NMT command that arrives after SDO requests in the same tick."""
+    server = SdoServer(ObjectStore(make_spec()), NODE_ID, timeout_us=1_000)
+    server.receive(CanFrame(RX, bytes.fromhex("40 08 10 00 00 00 00 00")))  # opens a segmented upload
+    assert server.requests_pending
+    first = server.process_requests(STEP_US)
+    assert [f.data[0] for f in first] == [0x41] and server.transfer_open and not server.requests_pending
+    # Past the time-out: process_requests leaves the transfer open, advance then times it out.
+    assert server.process_requests(5_000) == []
+    assert server.transfer_open
+    assert [f.data[0] for f in server.advance(5_000)] == [0x80]
+    assert not server.transfer_open
