@@ -389,9 +389,16 @@ class CyclicController:
     velocity_window : int, default 1
         How the loop measures the motor speeds: 1 takes 0x606C (rpm, the drive's count difference over 1 ms:
         30 rpm per count at 2000 qc/turn) when the layout maps it; ``N > 1``, or a layout without 0x606C,
-        differences the positions of the last ``N`` SYNCs, ``omega = 2 pi (qc_k - qc_{k-N}) / (cpt N T)``
+        differences the positions of the last ``N`` SYNCs,
+        ``omega = 2 pi (qc_k - qc_{k-N}) / (cpt (t_k - t_{k-N}))`` with ``t`` the SYNCs' send times
         (``N = 1``: the same resolution as 0x606C; ``N`` times finer and ``(N - 1) T / 2`` later for larger
         ``N``; fewer cycles at the start). A larger window suits laws whose damping acts on a slow motion.
+    rest_speed : float or sequence of float, optional
+        Joint speeds (rad/s or m/s) below which a joint counts as at rest for the gears' efficiency: there the
+        power flow is chosen by the law's intent, ``tau - g(q)`` (the law's model's gravity), instead of the
+        measured speed: a gear of efficiency ``eta`` holds any motor torque in ``[eta, 1 / eta] g / N`` at
+        rest, and a law that breaks away must ask for the edge of that band. ``None`` (the default): the
+        measured speed alone.
     stop_on_fault : bool
         Raise :class:`ControllerError` when a drive's statusword leaves Operation Enabled.
     clock, sleep : callable, optional
@@ -421,6 +428,7 @@ class CyclicController:
         current_limits_ma: int | Sequence[int] | None = None,
         tx_timeout_s: float | None = None,
         velocity_window: int = 1,
+        rest_speed: float | Sequence[float] | None = None,
         stop_on_fault: bool = True,
         clock: Callable[[], float] | None = None,
         sleep: Callable[[float], None] | None = None,
@@ -471,7 +479,10 @@ class CyclicController:
         if isinstance(velocity_window, bool) or not isinstance(velocity_window, int) or velocity_window < 1:
             raise ValueError(f"velocity_window must be a whole number of cycles >= 1, got {velocity_window!r}")
         self.velocity_window = velocity_window
-        self._positions: list[IntArray] = []
+        self.rest_speed = _per_node(rest_speed, n, "rest_speed")
+        model = getattr(law, "model", None)
+        self._gravity = getattr(model, "gravity", None) if self.rest_speed is not None else None
+        self._positions: list[tuple[float, IntArray]] = []
         #: The motor speeds (rpm) the last cycle measured (0x606C or the position differences).
         self.motor_speed_rpm = np.zeros(n)
         self.home_qc = np.zeros(n, dtype=np.int64)
@@ -665,7 +676,7 @@ class CyclicController:
                         statusword=int(sw),
                     )
         if self.velocity_window > 1 or self._tx_velocity is None:
-            speeds_rpm = self._windowed_rpm(position_qc)
+            speeds_rpm = self._windowed_rpm(position_qc, bus_time_s)
         else:
             speeds_rpm = velocity_rpm
         self.motor_speed_rpm = np.asarray(speeds_rpm, dtype=float)
@@ -678,7 +689,12 @@ class CyclicController:
         out = np.asarray(self.law.update(t_s, q, qd, reference), dtype=float)
         tau = out if self.output == "torque" else self.law.joint_torque_from_voltage(out, qd)  # type: ignore[attr-defined]
         # 4. Currents.
-        tau_m, current_a = currents_for_torques(self.coupling, tau, qd, self.torque_constants_nm_a)
+        qd_branch = qd
+        if self.rest_speed is not None:
+            hold = np.asarray(self._gravity(q), dtype=float) if callable(self._gravity) else np.zeros(self.n_joints)
+            intent = np.sign(np.asarray(tau, dtype=float) - hold) * self.rest_speed
+            qd_branch = np.where(np.abs(qd) < self.rest_speed, intent, qd)
+        tau_m, current_a = currents_for_torques(self.coupling, tau, qd_branch, self.torque_constants_nm_a)
         setpoint, clipped = setpoints_ma(current_a, self.current_limits_ma)
         # 5. RxPDOs: applied at the next SYNC; queued together, as a CAN controller takes them.
         with self._batch():
@@ -694,18 +710,25 @@ class CyclicController:
             current_setpoint_ma=setpoint, clipped=clipped, missing_pdos=missing, overrun=overrun,
         )  # fmt: skip
 
-    def _windowed_rpm(self, position_qc: IntArray) -> Array:
-        """Motor speeds (rpm, as a float) from the positions of the last ``velocity_window`` SYNCs."""
+    def _windowed_rpm(self, position_qc: IntArray, sync_s: float) -> Array:
+        """Motor speeds (rpm, as a float) from the positions of the last ``velocity_window`` SYNCs.
+
+        The drives sample at each SYNC, so the time between samples is the time between the SYNCs as sent
+        (``sync_s``, the cycle's bus time): a late cycle does not read as a faster shaft.
+        """
         history = self._positions
-        history.append(position_qc.copy())
+        history.append((sync_s, position_qc.copy()))
         if len(history) > self.velocity_window + 1:
             del history[0]
         span = len(history) - 1
         if span == 0:
             return np.zeros(self.n_joints)
         assert self.counts_per_turn is not None
-        turns = (history[-1] - history[0]) / self.counts_per_turn.astype(float)
-        return turns * _SECONDS_PER_MINUTE / (span * self.period_us * 1e-6)
+        elapsed_s = history[-1][0] - history[0][0]
+        if not elapsed_s > 0.0:
+            elapsed_s = span * self.period_us * 1e-6
+        turns = (history[-1][1] - history[0][1]) / self.counts_per_turn.astype(float)
+        return turns * _SECONDS_PER_MINUTE / elapsed_s
 
     def run(
         self,

@@ -941,13 +941,17 @@ CURRENT_MODE_SYNC: Final = PdoLayout(
 #: velocity object: the host differences the positions (``CyclicController.velocity_window``), which at one
 #: cycle is exactly what 0x606C reports. Three axes take about 0.66 ms of a 1 Mbit/s bus per cycle (SYNC,
 #: three 6-byte and three 4-byte frames, stuff bits included), where `CURRENT_MODE_SYNC` needs about 1.0 ms
-#: and cannot keep a 1 ms period.
+#: and cannot keep a 1 ms period. TxPDO2 also sends the statusword on change, so that a fault (a lost
+#: master, say) shows on the bus when no SYNC comes.
 CURRENT_MODE_COMPACT: Final = PdoLayout(
     "current-mode-compact",
     rx=(RxPdo(1, ((_CW, 0), (ODIndex.CURRENT_MODE_SETTING_VALUE, 0)), TRANSMISSION_SYNC),),
-    tx=(TxPdo(1, ((_SW, 0), (ODIndex.POSITION_ACTUAL_VALUE, 0)), TRANSMISSION_SYNC),),
-    description="RxPDO1 = controlword + current set value 0x2030; TxPDO1 = statusword + position actual 0x6064; "
-    "both synchronous",
+    tx=(
+        TxPdo(1, ((_SW, 0), (ODIndex.POSITION_ACTUAL_VALUE, 0)), TRANSMISSION_SYNC),
+        TxPdo(2, ((_SW, 0),), TRANSMISSION_EVENT, inhibit_time=0),
+    ),
+    description="RxPDO1 = controlword + current set value 0x2030; TxPDO1 = statusword + position actual 0x6064, "
+    "both synchronous; TxPDO2 = statusword on change (a state change reaches the bus without SYNCs)",
 )
 #: Cyclic velocity control (mode -2): as `CURRENT_MODE_SYNC` with the velocity set value 0x206B.
 VELOCITY_MODE_SYNC: Final = PdoLayout(

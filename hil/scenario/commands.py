@@ -235,7 +235,7 @@ def host(
         controller = CyclicController(
             network, nodes, side.law, side.trajectory, side.coupling, period_us=scenario.host.period_us,
             motors=side.motor, layout=STANDARD_LAYOUTS[scenario.host.pdo_layout],
-            velocity_window=scenario.host.velocity_window,
+            velocity_window=scenario.host.velocity_window, rest_speed=scenario.host.rest_speed,
             current_limits_ma=scenario.host.current_limit_ma,
             tx_timeout_s=2.0 if stepped is not None else None,
             clock=None if stepped is None else stepped.clock, sleep=None if stepped is None else stepped.sleep,

@@ -58,7 +58,11 @@ def summary_text(result: RunResult) -> str:
         )
     for key in ("ise", "iae", "itse", "itae"):
         if f"{key}_1" in m:
-            lines.append(f"  {key.upper()}: " + ", ".join(f"q{j} {m[f'{key}_{j}']:.5g}" for j in (1, 2, 3)))
+            offline = f"offline_{key}_1" in m
+            lines.append(
+                f"  {key.upper():4} through CAN: " + ", ".join(f"q{j} {m[f'{key}_{j}']:.5g}" for j in (1, 2, 3))
+                + ("; offline: " + ", ".join(f"q{j} {m[f'offline_{key}_{j}']:.5g}" for j in (1, 2, 3)) if offline else "")
+            )
     for check in result.checks:
         lines.append(f"  [{'PASS' if check.passed else 'FAIL'}] {check.text}")
     if result.error is not None:

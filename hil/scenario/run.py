@@ -183,7 +183,7 @@ def run_lockstep(
         controller = CyclicController(
             network, nodes, host.law, host.trajectory, host.coupling, period_us=scenario.host.period_us,
             motors=host.motor, current_limits_ma=scenario.host.current_limit_ma, layout=STANDARD_LAYOUTS[scenario.host.pdo_layout],
-            velocity_window=scenario.host.velocity_window,
+            velocity_window=scenario.host.velocity_window, rest_speed=scenario.host.rest_speed,
         )  # fmt: skip
         controller.configure(home_q=host.home_q)
         if scenario.system == "rrr" and hasattr(host.law, "start"):
@@ -294,8 +294,11 @@ def _evaluate(result: RunResult, machine: Machine, host: HostSide) -> None:
     m["peak_current_a"] = float(np.abs(result.drive_current_a).max())
     m["peak_voltage_v"] = float(np.abs(result.drive_voltage_v).max())
     if s.system == "rrr":
-        # Seed 002's metrics (Tables 7-14) on e = q_d - q_measured, rectangle rule over the cycles.
+        # Seed 002's metrics (Tables 7-14) on e = q_d - q_measured, rectangle rule over the cycles, and beside
+        # them the offline reproduction's (hil.reproduce.seed002, simulation 03 over as many 1 ms steps).
         for name, value in joint_error_metrics(result.record.t_s, result.record.reference_position - result.record.q).items():
+            m[name] = value
+        for name, value in offline_seed002_metrics(s, rows).items():
             m[name] = value
     c = s.check
     if c.final_error_max_m is not None and s.trajectory.target is not None:
@@ -360,6 +363,24 @@ def _evaluate(result: RunResult, machine: Machine, host: HostSide) -> None:
     )  # fmt: skip
     if result.error is not None:
         result.checks.append(Check("run completed", 0.0, 0.0, False, f"the run ended on a fault: {result.error}"))
+
+
+def offline_seed002_metrics(scenario: Scenario, steps: int) -> dict[str, float]:
+    """Seed 002's simulation 03 offline (no CAN, ``hil.reproduce.seed002``) for the scenario's law and reference."""
+    from plant.rrr_arm import RrrArm, RrrParameters
+
+    from ..reproduce import seed002
+
+    controller = "pd" if scenario.host.law == "left-inverse-pd" else "vs-mrac"
+    if scenario.host.law == "left-inverse-vs-mrac" and scenario.host.gains.get("design") == "64":
+        controller = "vs-mrac-64"
+    spec = seed002.RunSpec(3, scenario.trajectory.reference, controller)  # type: ignore[arg-type]
+    result = seed002.simulate(RrrArm(RrrParameters.table_3()), [spec], n_steps=max(1, steps))
+    metrics = result.metrics[result.row(spec)]
+    return {
+        f"offline_{key}_{j + 1}": float(metrics[j, i])
+        for j in range(metrics.shape[0]) for i, key in enumerate(("ise", "iae", "itse", "itae"))
+    }  # fmt: skip
 
 
 def joint_error_metrics(t_s: Array, error: Array) -> dict[str, float]:

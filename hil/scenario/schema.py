@@ -227,6 +227,8 @@ class HostSection:
     pdo_layout: str = "current-mode-compact"
     #: Speeds from 0x606C (1) or from the positions of the last N SYNCs (``CyclicController.velocity_window``).
     velocity_window: int = 1
+    #: ``CyclicController.rest_speed``: below these joint speeds the gears' power flow follows the law's intent.
+    rest_speed: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -371,6 +373,9 @@ def _parse(tables: Mapping[str, Any], source: str, default_name: str) -> Scenari
     period_us = h.integer("period_us", 1000, minimum=100)
     pdo_layout = h.string("pdo_layout", "current-mode-compact", choices=("current-mode-compact", "current-mode-sync"))
     velocity_window = h.integer("velocity_window", 1, minimum=1, maximum=1000)
+    rest_speed = h.vector("rest_speed", 3)
+    if rest_speed is not None and any(v <= 0 for v in rest_speed):
+        raise ScenarioError(f"host.rest_speed must be > 0, got {list(rest_speed)}")
     if period_us % 100:
         raise ScenarioError(f"host.period_us must be a whole number of 100 us ticks, got {period_us}")
     gains = h.table("gains")
@@ -407,7 +412,7 @@ def _parse(tables: Mapping[str, Any], source: str, default_name: str) -> Scenari
     host = HostSection(
         law=law, period_us=period_us, gains=gain_values, model_scale=model_scale, friction_viscous=friction,
         current_limit_ma=current_limit, speed_limit_rpm=speed_limit, pdo_layout=pdo_layout,
-        velocity_window=velocity_window,
+        velocity_window=velocity_window, rest_speed=rest_speed,
     )  # fmt: skip
     h.done()
 

@@ -145,8 +145,12 @@ def test_the_host_drives_the_machine_through_pdos(short_runs: dict) -> None:
     assert result.metrics["missing_pdos"] == 0 and result.metrics["late_cycles"] == 0
     assert np.all(record.statusword & 0x006F == 0x0027)
     ids = {f.can_id for f in result.frames}
-    assert {0x080, 0x181, 0x182, 0x183, 0x201, 0x202, 0x203} <= ids
-    assert not ids & {0x281, 0x282, 0x283, 0x381, 0x382, 0x383}  # one TxPDO per drive: the layout fits 1 ms
+    assert {0x080, 0x181, 0x182, 0x183, 0x201, 0x202, 0x203, 0x281, 0x282, 0x283} <= ids
+    assert not ids & {0x381, 0x382, 0x383}  # one synchronous TxPDO per drive: the layout fits 1 ms
+    # TxPDO2 carries the statusword on change only: the enable sequence and the final disable, nothing while
+    # the loop's SYNCs run.
+    syncs = [f.timestamp_us for f in result.frames if f.can_id == 0x080][: len(record)]
+    assert not [f for f in result.frames if f.can_id in (0x281, 0x282, 0x283) and syncs[1] < f.timestamp_us < syncs[-1]]
     # After the first cycles the measured current (emulator side, sampled after the set value of the cycle
     # before took effect) is within the loop's tracking error of it: 2 % plus 20 mA (the PI follows the
     # rising back-EMF with a constant error, docs/current-loop.md).

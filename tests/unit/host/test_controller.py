@@ -451,3 +451,49 @@ def test_seed003_computed_torque_through_can_follows_the_offline_reproduction() 
     assert np.max(platform[:, 1]) > 0.1  # the overshoot of eq. 98 in y
     assert not record.missing_pdos.any() and not record.clipped.any()
     network.disconnect()
+
+
+class _HoldingLaw:
+    """A one-joint torque law with a model that believes in a gravity torque of 1 N m; its output is set by the test."""
+
+    period_s = 1e-3
+    n_joints = 1
+    space = "joint"
+    output = "torque"
+
+    class model:  # noqa: N801 - stands in for a plant model
+        @staticmethod
+        def gravity(q: np.ndarray) -> np.ndarray:
+            return np.array([1.0])
+
+    def __init__(self) -> None:
+        self.torque = 0.0
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, t_s: float, q: np.ndarray, qd: np.ndarray, reference: Reference) -> np.ndarray:
+        return np.array([self.torque])
+
+
+def test_at_rest_the_gears_power_flow_follows_the_laws_intent() -> None:
+    # A 43:1 gear at 50 %: at rest it holds 1 N m for motor torques between 0.5 and 2 x 1 / 43 N m. With
+    # rest_speed, a law asking 1.5 N m (more than its model's gravity: it wants to lift) gets the motor-driving
+    # branch, 1.5 / (0.5 x 43) N m; asking 0.5 N m (less: lowering) gets the load-driving one, 0.5 x 0.5 / 43.
+    # Without rest_speed both take the measured speed, 0: the motor-driving branch.
+    eta = 0.5
+    for rest_speed, want_lift, want_lower in ((0.05, 1.5 / (eta * RATIO), 0.5 * eta / RATIO), (None, 1.5 / (eta * RATIO), 0.5 / (eta * RATIO))):
+        network, nodes, _ = _rig((1,))
+        law = _HoldingLaw()
+        controller = CyclicController(
+            network, nodes, law, SetPoint((0.0,), space="joint"), _gears(1, efficiency=eta), period_us=PERIOD_US,
+            motors=MOTOR, rest_speed=rest_speed, stop_on_fault=False,
+        )  # fmt: skip
+        controller.configure(enable_drives=False)  # the shaft stays at rest: the branch is all that is tested
+        controller.start()
+        for torque, want in ((1.5, want_lift), (0.5, want_lower)):
+            law.torque = torque
+            sample = controller.step()
+            assert sample.qd[0] == 0.0
+            assert sample.motor_torque_nm[0] == pytest.approx(want, rel=1e-12), (rest_speed, torque)
+        network.disconnect()

@@ -107,16 +107,17 @@ def test_other_standard_layouts_read_back(node: canopen.RemoteNode, layout: PdoL
 
 def test_compact_current_layout_reads_back(node: canopen.RemoteNode) -> None:
     # One synchronous frame each way per drive: RxPDO1 = controlword + 0x2030, TxPDO1 = statusword + 0x6064
-    # after every SYNC; RxPDO2-4 and TxPDO2-4 off (COB-ID bit 31 set).
+    # after every SYNC; TxPDO2 = the statusword on change (type 255, no inhibit time); the others off.
     apply_pdo_layout(node, CURRENT_MODE_COMPACT)
     assert sdo_values(
         node,
         [(0x1600, 0), (0x1600, 1), (0x1600, 2), (0x1400, 2), (0x1A00, 0), (0x1A00, 1), (0x1A00, 2), (0x1800, 2),
-         (0x1801, 1), (0x1802, 1), (0x1803, 1), (0x1401, 1)],
+         (0x1A01, 0), (0x1A01, 1), (0x1801, 2), (0x1801, 3), (0x1802, 1), (0x1803, 1), (0x1401, 1)],
     ) == {
         (0x1600, 0): 2, (0x1600, 1): 0x60400010, (0x1600, 2): 0x20300010, (0x1400, 2): 1,
         (0x1A00, 0): 2, (0x1A00, 1): 0x60410010, (0x1A00, 2): 0x60640020, (0x1800, 2): 1,
-        (0x1801, 1): 0xC0000281, (0x1802, 1): 0xC0000381, (0x1803, 1): 0xC0000481, (0x1401, 1): 0x80000301,
+        (0x1A01, 0): 1, (0x1A01, 1): 0x60410010, (0x1801, 2): 255, (0x1801, 3): 0,
+        (0x1802, 1): 0xC0000381, (0x1803, 1): 0xC0000481, (0x1401, 1): 0x80000301,
     }  # fmt: skip
 
 
