@@ -182,7 +182,6 @@ def _plots(result: RunResult, out: Path) -> list[Path]:
     written: list[Path] = []
     t = result.t_s
     s = result.scenario
-    unit = "m" if s.system == "rehab3" else "rad"
 
     def save(fig: Any, name: str) -> None:
         path = out / name
@@ -217,7 +216,7 @@ def _plots(result: RunResult, out: Path) -> list[Path]:
     axes[3].set_ylabel("|error| [m]")
     axes[3].grid(True, which="both")
     axes[3].set_xlabel("t [s]")
-    fig.suptitle(f"{s.name}: Cartesian tracking ({unit} joints)")
+    fig.suptitle(f"{s.name}: Cartesian tracking (end effector in task space)")
     save(fig, "cartesian.png")
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)

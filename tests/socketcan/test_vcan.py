@@ -12,8 +12,8 @@ Three kinds of test, in this order:
    python-can's ``LogReader`` and compared with the master's own view, frame for frame.
 3. A second emulator process that is flooded with ``cangen`` and whose interface goes down and up again.
 
-The closed-loop run of a seed scenario in real time over vcan is left out here: it needs the host controllers
-of the HIL-loop issue.
+The closed-loop run of a seed scenario over vcan (emulator and host processes, SYNC-stepped) is in
+test_vcan_scenario.py.
 
 Every wait is a bounded poll; the bounds are generous because inside the CI's emulated VM Python runs 10 to 30
 times slower (the emulator then cannot keep up with the wall clock: simulation time runs slower, overruns are
