@@ -306,3 +306,58 @@ def test_a_set_up_that_fails_is_reported_not_raised(tmp_path: Path, monkeypatch:
     assert len(result.record) == 0 and not result.passed
     write_report(result, tmp_path, plots=True)
     assert "set-up failed" in json.loads((tmp_path / "summary.json").read_text())["error"]
+
+
+def test_the_served_machine_is_held_until_every_drive_is_enabled() -> None:
+    # `emulate --scenario` serves the machine's ports with the last one wrapped in a BrakeRelease: the
+    # mechanism stays clamped while the host configures the drives, and is released at the tick where the
+    # last of them reaches Operation Enabled.
+    from hil.host.lockstep import LockstepNetwork
+    from hil.host.session import add_epos2_nodes, write_current_gains
+    from hil.scenario.commands import emulation_ports
+    from hil.scheduler import Scheduler
+
+    scenario = load_scenario("rehab3")
+    machine = build_machine(scenario)
+    ports, brake = emulation_ports(machine)
+    network = LockstepNetwork(Scheduler(ports, 100))
+    try:
+        network.run_for(100)
+        nodes = add_epos2_nodes(network, scenario.drives.nodes)
+        for node in nodes[:2]:
+            write_current_gains(node, scenario.drives.current_gains)
+        network.run_for(50_000)
+        assert machine.cosim.clamped and brake.released_at_us is None
+        from hil.host import epos2
+
+        for node in nodes[:2]:
+            epos2.set_operation_mode(node, epos2.MaxonMode.CURRENT)
+            node.nmt.state = "OPERATIONAL"
+            epos2.enable(node, halt=False)
+        network.run_for(10_000)
+        assert machine.cosim.clamped and brake.released_at_us is None  # two of three: still held
+        epos2.set_operation_mode(nodes[2], epos2.MaxonMode.CURRENT)
+        nodes[2].nmt.state = "OPERATIONAL"
+        epos2.enable(nodes[2], halt=False)
+        network.run_for(1000)
+        assert not machine.cosim.clamped and brake.released_at_us is not None
+        assert brake.released_at_us <= network.now_us
+    finally:
+        network.disconnect()
+
+
+def test_emulate_a_scenario_in_real_time_on_a_virtual_bus(capsys: pytest.CaptureFixture[str]) -> None:
+    # The real-time path of `emulate --scenario` (no host on the bus): it serves the machine for the
+    # simulated duration, counts its overruns, and reports the mechanism held (no drive was enabled).
+    from hil.bus import BusSpec, open_bus
+    from hil.scenario.commands import emulate
+
+    bus = open_bus(BusSpec("virtual", "scenario-realtime-test"))
+    try:
+        stats = emulate(load_scenario("rehab3"), bus, time_mode="realtime", duration_s=0.02)
+    finally:
+        bus.shutdown()
+    assert stats["now_us"] >= 20_000 and stats["released_at_us"] is None
+    assert "overruns" in stats
+    assert "held throughout" in capsys.readouterr().out
+    np.testing.assert_allclose(stats["final_position_m"], [0.0, 0.0, 0.552], atol=1e-9)  # clamped at home
