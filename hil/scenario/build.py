@@ -160,13 +160,9 @@ def start_configuration(scenario: Scenario, plant: Plant) -> Array:
         start = _forward_kinematics(plant, home) + np.array([0.0, scenario.patient.amplitude_m, 0.0])
         return np.asarray(plant.inverse_kinematics(start), dtype=float)  # type: ignore[attr-defined]
     if scenario.system == "delta":
-        p0 = traj.Eq74Trajectory(start=_eq74_start(scenario))(0.0).position
+        p0 = traj.Eq74Trajectory(start=scenario.trajectory.start)(0.0).position  # type: ignore[arg-type]
         return np.asarray(plant.inverse_kinematics(p0), dtype=float)  # type: ignore[attr-defined]
     return np.zeros(3)
-
-
-def _eq74_start(scenario: Scenario) -> Any:
-    return scenario.trajectory.start
 
 
 # -- the machine ------------------------------------------------------------------------------------------------
