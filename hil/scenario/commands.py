@@ -211,10 +211,9 @@ def host(
         For a real bus without ``allow_real_bus``, before anything is sent.
     """
     from ..bus import open_bus
-    from ..host.controller import CyclicController
-    from ..host.epos2 import STANDARD_LAYOUTS
     from ..host.safety import require_motion_opt_in
     from ..host.session import add_epos2_nodes, network_on_bus, write_current_gains
+    from .run import check_speed_limit, configure_host, make_controller
 
     stream = out if out is not None else sys.stdout
     require_motion_opt_in(spec, allow_real_bus)
@@ -232,30 +231,17 @@ def host(
         for node in nodes:
             write_current_gains(node, scenario.drives.current_gains)
         stepped = _SteppedClock() if time_mode == "sync" else None
-        controller = CyclicController(
-            network, nodes, side.law, side.trajectory, side.coupling, period_us=scenario.host.period_us,
-            motors=side.motor, layout=STANDARD_LAYOUTS[scenario.host.pdo_layout],
-            velocity_window=scenario.host.velocity_window, rest_speed=scenario.host.rest_speed,
-            current_limits_ma=scenario.host.current_limit_ma,
-            tx_timeout_s=2.0 if stepped is not None else None,
+        controller = make_controller(
+            scenario, side, network, nodes, tx_timeout_s=2.0 if stepped is not None else None,
             clock=None if stepped is None else stepped.clock, sleep=None if stepped is None else stepped.sleep,
         )  # fmt: skip
         print(f"epos-hil host: {scenario.title} on {spec} ({time_mode})", file=stream, flush=True)
-        controller.configure(home_q=side.home_q)
-        if scenario.system == "rrr" and hasattr(side.law, "start"):
-            side.law.start(side.home_q)
+        configure_host(controller, side)
         duration = scenario.duration_s if duration_s is None else duration_s
-        speed_limit = scenario.host.speed_limit_rpm
 
         def each(done: int, total: int) -> None:
-            if speed_limit is not None:
-                assert controller is not None
-                rpm = np.abs(controller.motor_speed_rpm)
-                if np.any(rpm > speed_limit):
-                    j = int(np.argmax(rpm))
-                    from ..host.safety import LimitExceeded
-
-                    raise LimitExceeded(f"node {nodes[j].id}: {rpm[j]:.0f} rpm exceeds host.limits.speed_rpm = {speed_limit:g}")
+            assert controller is not None
+            check_speed_limit(scenario, controller)
             if progress is not None:
                 progress(done, total)
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,9 +32,10 @@ from numpy.typing import NDArray
 from epos.frames import CanFrame
 
 from ..bus.simbus import BusStats, FaultConfig, SimBus
-from ..host.controller import ControllerError, ControllerRecord, CyclicController
+from ..host.controller import ControllerRecord, CyclicController
 from ..host.epos2 import STANDARD_LAYOUTS
 from ..host.lockstep import LockstepNetwork
+from ..host.safety import LimitExceeded
 from ..host.session import add_epos2_nodes, write_current_gains
 from ..recorder import TraceRecorder
 from .build import HostSide, Machine, build_host, build_machine, impedance_gains, kit_for
@@ -124,6 +125,38 @@ class _Sampler:
         self.rows = k + 1
 
 
+def make_controller(scenario: Scenario, host: HostSide, network: Any, nodes: Sequence[Any], **pacing: Any) -> CyclicController:
+    """The scenario's cyclic loop on ``network`` (lockstep or a bus); ``pacing``: the wall-clock options."""
+    return CyclicController(
+        network, nodes, host.law, host.trajectory, host.coupling, period_us=scenario.host.period_us,
+        motors=host.motor, layout=STANDARD_LAYOUTS[scenario.host.pdo_layout],
+        current_limits_ma=scenario.host.current_limit_ma, velocity_window=scenario.host.velocity_window,
+        rest_speed=scenario.host.rest_speed, **pacing,
+    )  # fmt: skip
+
+
+def configure_host(controller: CyclicController, host: HostSide) -> None:
+    """Bring the drives into the loop at the start pose; a law with its own state (seed 002's left inverse)
+    starts there too."""
+    controller.configure(home_q=host.home_q)
+    if callable(getattr(host.law, "start", None)):
+        host.law.start(host.home_q)
+
+
+def check_speed_limit(scenario: Scenario, controller: CyclicController) -> None:
+    """Raise :class:`hil.host.safety.LimitExceeded` if a motor is faster than ``host.limits.speed_rpm``."""
+    limit = scenario.host.speed_limit_rpm
+    if limit is None:
+        return
+    rpm = np.abs(controller.motor_speed_rpm)
+    if np.any(rpm > limit):
+        j = int(np.argmax(rpm))
+        raise LimitExceeded(
+            f"node {scenario.drives.nodes[j]}: {rpm[j]:.0f} rpm exceeds the scenario's speed limit "
+            f"host.limits.speed_rpm = {limit:g}"
+        )
+
+
 def _states_at(machine: Machine, t_us: NDArray[np.int64]) -> tuple[Array, Array]:
     """The true plant state at the given instants (the co-simulation's history at its plant steps)."""
     history = machine.cosim.history()
@@ -180,31 +213,16 @@ def run_lockstep(
         nodes = add_epos2_nodes(network, scenario.drives.nodes)
         for node in nodes:
             write_current_gains(node, scenario.drives.current_gains)
-        controller = CyclicController(
-            network, nodes, host.law, host.trajectory, host.coupling, period_us=scenario.host.period_us,
-            motors=host.motor, current_limits_ma=scenario.host.current_limit_ma, layout=STANDARD_LAYOUTS[scenario.host.pdo_layout],
-            velocity_window=scenario.host.velocity_window, rest_speed=scenario.host.rest_speed,
-        )  # fmt: skip
-        controller.configure(home_q=host.home_q)
-        if scenario.system == "rrr" and hasattr(host.law, "start"):
-            host.law.start(host.home_q)
+        controller = make_controller(scenario, host, network, nodes)
+        configure_host(controller, host)
         machine.cosim.release()
         if machine.patient is not None:
             machine.patient.start(machine.cosim.now_us * 1e-6)
-        speed_limit = scenario.host.speed_limit_rpm
 
         def each_cycle(done: int, of: int) -> None:
             assert controller is not None
             sampler.sample()
-            if speed_limit is not None:
-                rpm = np.abs(controller.motor_speed_rpm)
-                if np.any(rpm > speed_limit):
-                    j = int(np.argmax(rpm))
-                    raise ControllerError(
-                        f"node {scenario.drives.nodes[j]}: {rpm[j]:.0f} rpm exceeds the scenario's speed limit "
-                        f"host.limits.speed_rpm = {speed_limit:g}",
-                        node_id=scenario.drives.nodes[j],
-                    )
+            check_speed_limit(scenario, controller)
             if progress is not None:
                 progress(done, of)
 
