@@ -283,7 +283,7 @@ def write_report(result: RunResult, out: str | os.PathLike[str], *, plots: bool 
     written.append(folder / "timeseries.csv")
     for suffix in result.scenario.bus.trace:
         path = folder / f"trace{suffix}"
-        _atomic_write(path, lambda p, s=suffix: _trace(p, s, result))
+        write_trace(result.frames, path)  # atomic itself (hil.recorder)
         written.append(path)
     _write_text(folder / "scenario.toml", to_toml(result.scenario.tables))
     written.append(folder / "scenario.toml")
@@ -295,14 +295,3 @@ def write_report(result: RunResult, out: str | os.PathLike[str], *, plots: bool 
 def _savez(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
     with open(path, "wb") as f:
         np.savez(f, **arrays)
-
-
-def _trace(tmp: Path, suffix: str, result: RunResult) -> None:
-    # python-can picks its writer from the suffix: write under a name that ends in it, then move into place.
-    target = tmp.with_name(tmp.name[: -len(".tmp")] + ".part" + suffix)
-    try:
-        write_trace(result.frames, target)
-        os.replace(target, tmp)
-    finally:
-        if target.exists():
-            target.unlink()
