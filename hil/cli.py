@@ -414,6 +414,10 @@ def _emulate(args: argparse.Namespace) -> int:
                 from .scenario.commands import emulate as emulate_scenario
 
                 stats = emulate_scenario(scenario, bus, time_mode=args.time_mode, duration_s=args.duration)
+                if stats.get("error") is not None:
+                    print(f"{PROG}: stopped at sim time {stats['now_us'] * 1e-6:.6f} s: the machine failed "
+                          "(see above)", file=sys.stderr, flush=True)  # fmt: skip
+                    return 1
                 if args.time_mode == "sync":
                     print(f"{PROG}: stopped at sim time {stats.get('now_us', 0) * 1e-6:.6f} s"
                           f"{' (interrupted)' if stats.get('interrupted') else ''} after "

@@ -4,6 +4,7 @@ This package is the only part of :mod:`hil` that imports python-can (``can``).
 """
 
 from hil.bus.adapter import BusABC, BusPort, Received, from_message, to_message
+from hil.bus.errors import is_bus_failure
 from hil.bus.factory import (
     ACCEPTED_FORMS,
     DEFAULT_REMOTE_CHANNEL,
@@ -25,6 +26,7 @@ __all__ = [
     "Received",
     "RemoteServerThread",
     "from_message",
+    "is_bus_failure",
     "is_loopback_host",
     "open_bus",
     "parse_bus_spec",

@@ -26,8 +26,29 @@ def network_on_bus(bus: Any) -> canopen.Network:
     ``network.disconnect()``)."""
     network = canopen.Network(bus)
     network.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
+    network.listeners.append(_EndOnBusError(network))
     network.connect()
     return network
+
+
+class _EndOnBusError:
+    """Ends the network's receive thread when the bus fails (a closed remote connection, an interface gone down).
+
+    python-can's notifier thread would otherwise die with a traceback on stderr, or spin on the failing bus. The
+    error stays recorded in the notifier, so canopen's next send raises it in the host's own thread
+    (``Network.check``), where the host reports it and stops.
+    """
+
+    def __init__(self, network: canopen.Network) -> None:
+        self._network = network
+
+    def __call__(self, message: Any) -> None:
+        """Frames are the network's business; nothing to do."""
+
+    def on_error(self, exc: Exception) -> None:
+        notifier = self._network.notifier
+        if notifier is not None:
+            notifier.stop(timeout=0.0)  # from the receive thread itself: marks it stopped, joins nothing
 
 
 def add_epos2_nodes(

@@ -144,35 +144,43 @@ def emulate(
     out: TextIO | None = None,
 ) -> dict[str, Any]:
     """Serve the scenario's machine on ``bus`` until ``duration_s`` (simulated), Ctrl-C or ``stop_event``."""
-    from ..cosim import run_sync_stepped
+    from ..cosim import CoSimulationError, run_sync_stepped
     from ..serve import run_realtime
 
     stream = out if out is not None else sys.stdout
     machine = build_machine(scenario, storage=storage, record=False)
     ports, brake = emulation_ports(machine)
-    if time_mode == "sync":
-        period = scenario.host.period_us
-        max_syncs = None if duration_s is None else max(1, round(duration_s * 1e6 / period))
-        try:
-            stats: dict[str, Any] = dict(
-                run_sync_stepped(bus, ports, period_us=period, max_syncs=max_syncs, stop_event=stop_event)
-            )
-            stats["interrupted"] = False
-        except KeyboardInterrupt:  # Ctrl-C: the machine stops where the last SYNC left it
-            stats = {"interrupted": True, "now_us": machine.cosim.now_us}
-    else:
-        stats = dict(run_realtime(bus, ports, duration_s=duration_s, stop_event=stop_event))
+    stats: dict[str, Any]
+    error = None
+    try:
+        if time_mode == "sync":
+            period = scenario.host.period_us
+            max_syncs = None if duration_s is None else max(1, round(duration_s * 1e6 / period))
+            try:
+                stats = dict(run_sync_stepped(bus, ports, period_us=period, max_syncs=max_syncs, stop_event=stop_event))
+                stats["interrupted"] = False
+            except KeyboardInterrupt:  # Ctrl-C: the machine stops where the last SYNC left it
+                stats = {"interrupted": True, "now_us": machine.cosim.now_us}
+        else:
+            stats = dict(run_realtime(bus, ports, duration_s=duration_s, stop_event=stop_event))
+    except CoSimulationError as exc:
+        # The mechanism left its workspace (or met a singularity): the machine cannot go on, and the drives
+        # stop answering with it, as a real machine stops at a crash.
+        error = str(exc)
+        stats = {"interrupted": False, "now_us": machine.cosim.now_us}
+    stats["error"] = error
     kit = kit_for(scenario)
-    pose = kit.task_position(machine.plant, machine.cosim.q)
+    pose = kit.task_position(machine.plant, machine.cosim.q) if error is None else None
     stats["released_at_us"] = brake.released_at_us
-    stats["final_position_m"] = [float(v) for v in pose]
-    print(
-        f"epos-hil: machine {scenario.name}: "
-        + ("held throughout (the drives were never all enabled)" if brake.released_at_us is None
-           else f"released at {brake.released_at_us / 1e6:.4f} s")
-        + f"; end effector at ({', '.join(f'{v:.4f}' for v in pose)}) m",
-        file=stream, flush=True,
-    )  # fmt: skip
+    stats["final_position_m"] = None if pose is None else [float(v) for v in pose]
+    released = ("held throughout (the drives were never all enabled)" if brake.released_at_us is None
+                else f"released at {brake.released_at_us / 1e6:.4f} s")  # fmt: skip
+    if error is not None:
+        print(f"epos-hil: machine {scenario.name}: {released}; FAILED at {machine.cosim.now_us / 1e6:.4f} s: {error}",
+              file=stream, flush=True)  # fmt: skip
+    else:
+        print(f"epos-hil: machine {scenario.name}: {released}; end effector at ({', '.join(f'{v:.4f}' for v in pose)}) m",
+              file=stream, flush=True)  # fmt: skip
     return stats
 
 
@@ -250,8 +258,12 @@ def host(
             summary["error"] = None
         except Exception as exc:  # stop the drives, keep what was recorded, report the fault
             record = controller.record
-            summary["error"] = f"{type(exc).__name__}: {exc}"
-        controller.shutdown()
+            summary["error"] = _bus_error_text(exc, network)
+        try:
+            controller.shutdown()
+        except Exception as exc:  # the bus is gone: nothing more can be sent
+            if summary["error"] is None:
+                summary["error"] = _bus_error_text(exc, network)
     except KeyboardInterrupt:
         summary["error"] = "interrupted"
         if controller is not None:
@@ -261,15 +273,32 @@ def host(
                 pass
         record = controller.record if controller is not None else None
     finally:
-        if network is not None:
-            network.disconnect()
-        bus.shutdown()
+        try:
+            if network is not None:
+                network.disconnect()
+            bus.shutdown()
+        except Exception:  # a bus that failed may fail again on the way out; its error is reported already
+            if summary.get("error") is None:
+                raise
     summary.update(_host_metrics(scenario, side, record))
     text = _host_summary_text(scenario, summary)
     print(text, file=stream, flush=True)
     if out_dir is not None and record is not None:
         _write_host_report(Path(out_dir), scenario, record, summary, text)
     return summary
+
+
+def _bus_error_text(exc: Exception, network: Any) -> str:
+    """``exc`` as the summary reports it; a failure of the bus itself is named as such."""
+    from ..bus import is_bus_failure
+
+    notifier = getattr(network, "notifier", None)
+    lost = getattr(notifier, "exception", None)
+    if lost is None and is_bus_failure(exc):
+        lost = exc
+    if lost is not None:
+        return f"the bus failed ({type(lost).__name__}: {lost}); is the emulator still running?"
+    return f"{type(exc).__name__}: {exc}"
 
 
 def _host_metrics(scenario: Scenario, side: Any, record: Any) -> dict[str, Any]:
