@@ -60,7 +60,9 @@ arithmetic, costs about a microsecond on Python 3.11).
 from __future__ import annotations
 
 import math
+from collections.abc import MutableSequence, Sequence
 from dataclasses import dataclass, field
+from typing import Final
 
 from canopen_dict import load_dictionary
 from canopen_dict.indices import CurrentControlSub, MotorDataSub, ODIndex, PositionControlSub, VelocityControlSub
@@ -150,6 +152,22 @@ _SUB_THERMAL_TIME_CONSTANT = int(MotorDataSub.THERMAL_TIME_CONSTANT_WINDING)
 
 TICK_US = 100  # current-loop period (10 kHz), the drive's base tick
 SLOW_TICK_US = 1000  # velocity / position loops and measurements (1 kHz)
+
+#: The row of one drive's current loop for quiet ticks run elsewhere (:meth:`EposDrive.begin_quiet_ticks`),
+#: field by field: constants for the ticks, then the state carried from tick to tick, then the outputs.
+QUIET_LAYOUT: Final = (
+    "demand_a", "peak_a", "continuous_a", "i2t_decay", "kp", "ki_t", "supply_v",
+    "k_e", "el_decay", "el_gain", "el_mean_i", "el_mean_u", "k_t", "overcurrent_a", "average_coefficient",
+    "current_a", "average_a", "integrator_v", "pi_saturated", "ps_saturated", "mean_square_a2", "i2t_active",
+    "omega_rad_s", "angle_rad",
+    "sample_a", "clamped_demand_a", "limit_a", "torque_nm", "current_mode",
+)  # fmt: skip
+QUIET_FIELDS: Final = len(QUIET_LAYOUT)
+_Q_CURRENT, _Q_AVERAGE, _Q_INTEGRATOR, _Q_PI_SATURATED, _Q_PS_SATURATED, _Q_MEAN_SQUARE, _Q_I2T_ACTIVE = range(15, 22)
+_Q_OMEGA, _Q_ANGLE, _Q_SAMPLE, _Q_DEMAND, _Q_LIMIT, _Q_TORQUE, _Q_CURRENT_MODE = range(22, 29)
+# The objects an event-driven TPDO may map for a tick to count as quiet: the statusword, which changes inside
+# quiet ticks only with the I2t limit (the caller stops before that tick).
+_QUIET_STABLE_OBJECTS: Final = frozenset({(int(ODIndex.STATUSWORD), 0)})
 _SLOW_TICK_S = SLOW_TICK_US * 1e-6
 _INT32_MASK = 0xFFFFFFFF
 _UINT32_OFF = 0xFFFFFFFF  # 0x6065 / 0x6067: this value switches the check off
@@ -717,6 +735,147 @@ class EposDrive:
         assert tick_us is not None
         self._port_tick_us = None
         self._tick_from_port(tick_us, out)
+
+    # -- quiet ticks, run elsewhere -------------------------------------------------------------
+
+    def begin_quiet_ticks(self, now_us: int, max_ticks: int, row: MutableSequence[float]) -> int:
+        """How many ticks from ``now_us`` on are quiet for this drive, and its current loop's data in ``row``.
+
+        A quiet tick of an external-shaft drive is one in which nothing arrives and nothing is sent, the
+        state machine and the protocol services have nothing due, and no 1 kHz task runs: only the 10 kHz
+        current loop works, on a demand that stays constant. :class:`hil.cosim.CoSimulation` runs such ticks
+        for all its drives and the plant in one compiled call; the arithmetic there repeats
+        :meth:`_drive_step`'s bit for bit. The caller may run fewer ticks than returned (it stops before a
+        tick that would trip the over-current protection or switch the I2t limit, whose statusword bit
+        an event-driven TPDO may carry) and hands the row back to :meth:`end_quiet_ticks`.
+
+        Parameters
+        ----------
+        now_us : int
+            The next tick's time (``next_deadline_us()``).
+        max_ticks : int
+            The most ticks the caller will run.
+        row : mutable sequence of float, length :data:`QUIET_FIELDS`
+            Filled with the layout of :data:`QUIET_LAYOUT` when the result is positive.
+
+        Returns
+        -------
+        int
+            0 if the tick at ``now_us`` is not quiet, else the number of quiet ticks, at most ``max_ticks``
+            and never reaching the next whole millisecond.
+        """
+        if not (self._external_shaft and self._booted and self._port_tick_us is None and self._next_tick_us == now_us):
+            return 0
+        if self._inbound or self.nmt.commands_pending or self._quick_stop_ramp is not None:
+            return 0
+        sdo = self.sdo
+        if sdo.requests_pending or sdo.transfer_open or self.emcy.pending:
+            return 0
+        store = self.store
+        if store.revision != self._tick_revision:
+            return 0
+        sm = self.state_machine
+        state = sm.state
+        if state not in _POWER_STATES or state in _RAMP_STATES:
+            return 0
+        supply_v = self.power_stage.supply_voltage_v
+        if not supply_v > 0.0:
+            return 0
+        # The horizon: the next whole millisecond (the 1 kHz tasks) and every service's next deadline.
+        horizon_us = now_us - now_us % SLOW_TICK_US + SLOW_TICK_US
+        heartbeat = self.heartbeat
+        if heartbeat.restart_pending:
+            return 0
+        if heartbeat.next_us is not None:
+            horizon_us = min(horizon_us, heartbeat.next_us)
+        consumer = self.heartbeat_consumer
+        if consumer.deadlines_us:
+            horizon_us = min(horizon_us, min(consumer.deadlines_us.values()))
+        guarding = self.guarding
+        if guarding.rtr_pending:
+            return 0
+        if guarding.life_deadline_us is not None:
+            horizon_us = min(horizon_us, guarding.life_deadline_us)
+        ticks = min(max_ticks, -(-(horizon_us - now_us) // TICK_US))
+        if ticks <= 0:
+            return 0
+        if not sm.settled_through(now_us, now_us + (ticks - 1) * TICK_US):
+            return 0
+        operational = self.nmt.state is _NMT_OPERATIONAL
+        if not self.pdo.idle_through(operational, _QUIET_STABLE_OBJECTS):
+            return 0
+        current_mode = self._mode_value == _CURRENT_MODE and state is _ST_OPERATION_ENABLED
+        if current_mode:
+            demand_a = self._current_set_value_a
+        elif state is _ST_MEASURE_INIT:
+            demand_a = 0.0
+        else:
+            demand_a = self.regulator_demand_a
+        motor = self.motor
+        i2t = self.i2t
+        controller = self.current_controller
+        kp, ki_t = controller.sample_gains
+        row[:] = (
+            demand_a,
+            self._peak_current_a,
+            self._continuous_current_a,
+            i2t.decay_for(self._thermal_time_constant_s),
+            kp,
+            ki_t,
+            supply_v,
+            *motor.electrical_coefficients,
+            self._torque_constant_nm_a,
+            self._overcurrent_a,
+            CurrentAverager.COEFFICIENT,
+            motor.current_a,
+            self.current_averager.current_a,
+            controller.integrator_v,
+            1.0 if controller.saturated else 0.0,
+            1.0 if self.power_stage.saturated else 0.0,
+            i2t.mean_square_a2,
+            1.0 if i2t.active else 0.0,
+            motor.omega_rad_s,
+            motor.angle_rad,
+            motor.current_a,
+            self.current_demand_a,
+            self._current_limit_a,
+            self._shaft_torque_nm,
+            1.0 if current_mode else 0.0,
+        )
+        return ticks
+
+    def end_quiet_ticks(self, now_us: int, ticks: int, row: Sequence[float]) -> None:
+        """Take back the state of ``ticks`` quiet ticks run from ``now_us`` on (:meth:`begin_quiet_ticks`).
+
+        Nothing happens for ``ticks == 0``. The shaft's angle and speed in ``row`` are those the external model
+        set after the last tick (as :meth:`set_shaft_state` would).
+        """
+        if ticks <= 0:
+            return
+        last_us = now_us + (ticks - 1) * TICK_US
+        self.state_machine.take_time(last_us)
+        self.pdo.take_time(last_us, self.nmt.state is _NMT_OPERATIONAL)
+        motor = self.motor
+        motor.current_a = row[_Q_CURRENT]
+        motor.omega_rad_s = row[_Q_OMEGA]
+        motor.angle_rad = row[_Q_ANGLE]
+        self.current_averager.current_a = row[_Q_AVERAGE]
+        controller = self.current_controller
+        controller.integrator_v = row[_Q_INTEGRATOR]
+        controller.saturated = row[_Q_PI_SATURATED] != 0.0
+        power_stage = self.power_stage
+        power_stage.enabled = True
+        power_stage.saturated = row[_Q_PS_SATURATED] != 0.0
+        self.i2t.mean_square_a2 = row[_Q_MEAN_SQUARE]
+        self.i2t.active = row[_Q_I2T_ACTIVE] != 0.0
+        self.current_sample_a = row[_Q_SAMPLE]
+        self.current_demand_a = demand_a = row[_Q_DEMAND]
+        if row[_Q_CURRENT_MODE] != 0.0:
+            self.regulator_demand_a = demand_a
+        self._current_limit_a = row[_Q_LIMIT]
+        self._shaft_torque_nm = row[_Q_TORQUE]
+        self._overcurrent_latched = False
+        self._next_tick_us = last_us + TICK_US
 
     # -- faults -----------------------------------------------------------------------------
 

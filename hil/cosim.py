@@ -214,6 +214,13 @@ class CoupledPlant(Plant):
     :meth:`inverse_dynamics` only. :meth:`kinetic_energy` includes the rotors. The plant's other methods
     (``home_configuration``, its own ``dynamics_terms``, ...) are deliberately not forwarded: a forwarded
     dynamics method would answer without the rotors. Reach them through :attr:`base_plant`.
+
+    Where the plant offers a kernel (``coupled_midpoint_kernel()``, as
+    :class:`~plant.rehab_platform.RehabPlatform` does), it has three joints and every transmission is a
+    built-in one, :meth:`kernel_midpoint_step` runs a whole midpoint step (transmissions, rotors, the
+    ``L D L^T`` solve, both evaluations) in one call of :mod:`plant.kernels`, compiled by numba unless
+    ``EPOS_HIL_NO_JIT`` is set, with the bits of :meth:`forward_dynamics_floats` under
+    ``plant.integrators.midpoint_step_floats`` (docs/cosim.md, "Compiled plant step").
     """
 
     def __init__(
@@ -242,6 +249,21 @@ class CoupledPlant(Plant):
         self._has_damping = bool(np.any(self._damping != 0.0))
         self._reflected_diag: tuple[float, ...] = tuple(np.diag(self._reflected).tolist())
         self._damping_floats: tuple[float, ...] = tuple(self._damping.tolist())
+        # plant.kernels: the 3 x 3 L D L^T of forward_dynamics_floats, and whole midpoint steps where the plant
+        # offers a kernel (coupled_midpoint_kernel), it has 3 joints and every transmission has a float map in
+        # the coupling (docs/cosim.md, "Compiled plant step"). Imported here: only this class needs it.
+        from plant import kernels
+
+        self._solve3 = kernels.coupled_solve3
+        self._midpoint_kernel: tuple[Callable[..., Any], tuple[float, ...], tuple[float, ...]] | None = None
+        offer = getattr(plant, "coupled_midpoint_kernel", None)
+        float_maps = getattr(coupling, "_float_maps", ())  # Coupling's scalar maps; None for other transmissions
+        if callable(offer) and n == 3 and len(float_maps) == n and all(m is not None for m in float_maps):
+            offered = offer()
+            if offered is not None:
+                step, params = offered
+                cpl = kernels.coupled_parameters(float_maps, self._reflected_diag, self._damping_floats, self._has_damping)
+                self._midpoint_kernel = (step, params, cpl)
         # The float path (forward_dynamics_floats): the plant's own straight-line terms where it has them.
         own = getattr(type(plant), "mass_and_bias_floats", None)
         self._float_terms: Callable[[Sequence[float], Sequence[float]], tuple[Any, Sequence[float]]]
@@ -335,32 +357,59 @@ class CoupledPlant(Plant):
             rhs = [r + e for r, e in zip(rhs, jt_f)]
         if self.n_joints == 3:
             (a00, a01, a02), (_, a11, a12), (_, _, a22) = mass
-            a00 += reflected[0]
-            a11 += reflected[1]
-            a22 += reflected[2]
-            # L D L^T by hand; "not d > 0" also rejects NaN.
-            d0 = a00
-            if not d0 > 0.0:
-                raise SingularityError(f"the coupled mass matrix is not positive definite at q = {list(q)}")
-            l10 = a01 / d0
-            l20 = a02 / d0
-            d1 = a11 - l10 * a01
-            if not d1 > 0.0:
-                raise SingularityError(f"the coupled mass matrix is not positive definite at q = {list(q)}")
-            l21 = (a12 - l20 * a01) / d1
-            d2 = a22 - l20 * a02 - l21 * l21 * d1
-            if not d2 > 0.0:
-                raise SingularityError(f"the coupled mass matrix is not positive definite at q = {list(q)}")
             r0, r1, r2 = rhs
-            y1 = r1 - l10 * r0
-            x2 = (r2 - l20 * r0 - l21 * y1) / d2
-            x1 = y1 / d1 - l21 * x2
-            x0 = r0 / d0 - l10 * x1 - l20 * x2
-            return [x0, x1, x2]
+            # L D L^T by hand (plant.kernels.coupled_solve3, the compiled step's own); "not d > 0" rejects NaN too.
+            status, qdd = self._solve3(a00, a01, a02, a11, a12, a22, reflected[0], reflected[1], reflected[2], r0, r1, r2)
+            if status != 0:
+                raise SingularityError(f"the coupled mass matrix is not positive definite at q = {list(q)}")
+            return list(qdd)
         full = [list(row) for row in mass]
         for i, j in enumerate(reflected):
             full[i][i] += j
         return _cholesky_solve_floats(full, rhs, q)
+
+    @property
+    def has_midpoint_kernel(self) -> bool:
+        """Whether :meth:`kernel_midpoint_step` is available (the plant offers a kernel; see :meth:`__init__`)."""
+        return self._midpoint_kernel is not None
+
+    def kernel_midpoint_step(
+        self, x: Sequence[float], motor_torque: Sequence[float], dt_s: float
+    ) -> tuple[list[float], list[float]] | None:
+        """One explicit-midpoint step, the motor torques held and no external force, by the plant's kernel.
+
+        The arithmetic of ``midpoint_step_floats`` over ``Coupling.joint_torques_floats`` and
+        :meth:`forward_dynamics_floats` in one call of :mod:`plant.kernels` (compiled by numba unless
+        ``EPOS_HIL_NO_JIT`` is set), with the same bits.
+
+        Parameters
+        ----------
+        x : sequence of 6 floats
+            ``[q, qd]`` at the start of the step.
+        motor_torque : sequence of 3 floats
+            The motor torques held over the step (N m), mapped by the transmissions at each evaluation.
+        dt_s : float
+            The step (s).
+
+        Returns
+        -------
+        (x_new, tau) or None
+            The state at the end of the step and the joint efforts at its start; ``None`` if one of the
+            kernel's checks failed (workspace, singularity, a mass matrix not positive definite, a state not
+            finite): the float path then raises that check's exception with its message.
+
+        Raises
+        ------
+        RuntimeError
+            If the plant offers no kernel (:attr:`has_midpoint_kernel` is false).
+        """
+        if self._midpoint_kernel is None:
+            raise RuntimeError(f"CoupledPlant: {type(self._plant).__name__} offers no midpoint kernel")
+        step, params, coupled = self._midpoint_kernel
+        status, x_new, tau = step(params, coupled, tuple(x), tuple(motor_torque), dt_s)
+        if status != 0:
+            return None
+        return list(x_new), list(tau)
 
     def mass_and_bias(self, q: Vector, qd: Vector) -> tuple[Matrix, Vector]:
         """``M(q) + J_r`` and ``c(q, qd) + g(q) + D qd`` from one evaluation of the plant where it can."""
@@ -473,6 +522,11 @@ class _Recorder:
         for part in parts:
             rows.extend(part)
 
+    def extend(self, times_us: Sequence[int], rows: NDArray[np.float64]) -> None:
+        """Several rows at once: ``rows`` of shape ``(len(times_us), width)``, C-contiguous float64."""
+        self._times.extend(times_us)
+        self._rows.frombytes(np.ascontiguousarray(rows, dtype=np.float64).tobytes())
+
     def history(self, n: int) -> JointHistory:
         rows = np.array(self._rows, dtype=float).reshape(-1, self._width)
         return JointHistory(
@@ -503,6 +557,12 @@ class CoupledDrivePort:
     """
 
     __slots__ = ("node_id", "drive", "_cosim", "_index")
+
+    @property
+    def quiet_group(self) -> CoSimulation:
+        """The co-simulation this port belongs to: a scheduler whose drives all share one runs its quiet ticks
+        through :meth:`CoSimulation.run_quiet_ticks`."""
+        return self._cosim
 
     def __init__(self, cosim: CoSimulation, index: int, drive: ShaftDrive) -> None:
         self.node_id = drive.node_id
@@ -639,6 +699,11 @@ class CoSimulation:
         self._step_fn = COSIM_INTEGRATORS[integrator]
         # The same scheme on lists of floats (same operations, same order): the per-tick path.
         self._float_step_fn = FLOAT_INTEGRATORS.get(integrator)
+        # The compiled plant step (docs/cosim.md, "Compiled plant step"): the midpoint rule on a plant with a
+        # kernel, in _plant_step whenever there is no external force; the same bits as the float path.
+        self._kernel_step: Callable[..., tuple[list[float], list[float]] | None] | None = None
+        if integrator == "midpoint" and self.plant.has_midpoint_kernel:
+            self._kernel_step = self.plant.kernel_midpoint_step
         self._n = n
         self._ticks_per_step = step // TICK_US
         self._step_s = step * 1e-6
@@ -654,6 +719,10 @@ class CoSimulation:
         self._omega: list[float] = omega
         for drive, angle, speed in zip(items, theta, omega):
             drive.attach_shaft(angle, speed)
+        if self._kernel_step is not None:
+            # Compile (or load from numba's cache) now, not at the first step after release: a real-time run
+            # must not stall there. The result is discarded.
+            self._kernel_step(self._x, [0.0] * n, self._step_s)
         self._torque_sum: list[float] = [0.0] * n
         self._alpha: list[float] = [0.0] * n
         self._ticks_in_step = 0
@@ -664,6 +733,10 @@ class CoSimulation:
         self._recorder = _Recorder(4 * n) if record else None
         ports = [CoupledDrivePort(self, i, d) for i, d in enumerate(items)]
         self.ports: tuple[CoupledDrivePort, ...] = tuple(sorted(ports, key=lambda p: p.node_id))
+        #: Whether :meth:`run_quiet_ticks` may run: ``None`` (default) when the kernels are compiled, ``True`` or
+        #: ``False`` to force it (set before the first tick; the tests compare both ways).
+        self.quiet_ticks: bool | None = None
+        self._quiet_plan: tuple[Any, ...] | tuple[()] | None = None
 
     # -- state -------------------------------------------------------------------------------------------
 
@@ -826,6 +899,81 @@ class CoSimulation:
             if produced:
                 produced_at.extend(produced)
 
+    def run_quiet_ticks(self, now_us: int, max_ticks: int) -> int:
+        """Run up to ``max_ticks`` quiet ticks from ``now_us`` in one compiled call; return how many ran (maybe 0).
+
+        A quiet tick is one in which no drive takes in or sends a frame and no 1 kHz task runs
+        (``EposDrive.begin_quiet_ticks``): the scheduler calls this when no frame is on its way, and runs the
+        ticks one by one when it returns 0. The arithmetic is :meth:`_tick`'s, in the same order, compiled
+        (:mod:`hil.cosim_kernels`): the same bits as ticking one by one. It applies to the default plant step
+        (one tick) and midpoint rule, a plant with a compiled quiet loop (seed 003's platform, seed 000's Delta), no external
+        force, the mechanism released, and :class:`epos.EposDrive` drives; it is off when the kernels are not
+        compiled (``EPOS_HIL_NO_JIT``), where ticking one by one is faster.
+        """
+        plan = self._quiet_plan
+        if plan is None:
+            plan = self._quiet_plan = self._make_quiet_plan()
+        if not plan or max_ticks <= 0 or now_us != self._next_tick_us:
+            return 0
+        if self._clamped or (self._release_us is not None and now_us < self._release_us):
+            return 0
+        if self.external_force is not None or self._ticks_in_step != 0 or any(self._frames):
+            return 0
+        loop, prm, cpl, maps, state, drv, scratch = plan
+        ticks = max_ticks
+        for i, drive in enumerate(self.drives):
+            ticks = drive.begin_quiet_ticks(now_us, ticks, drv[i])  # type: ignore[attr-defined]
+            if ticks <= 0:
+                return 0
+        n = self._n
+        state[:n * 2] = self._x
+        state[6:9] = self._theta
+        state[9:12] = self._omega
+        state[12:15] = self._alpha
+        rec = np.empty((ticks, 4 * n))
+        ran = int(loop(prm, cpl, maps, state, drv, scratch, rec, ticks, self._step_s, _TICK_S))
+        if ran == 0:
+            return 0
+        for i, drive in enumerate(self.drives):
+            drive.end_quiet_ticks(now_us, ran, drv[i].tolist())  # type: ignore[attr-defined]
+        values = state.tolist()
+        self._x = values[: 2 * n]
+        self._theta = values[6:9]
+        self._omega = values[9:12]
+        self._alpha = values[12:15]
+        self._motor_torque = rec[ran - 1, 2 * n : 3 * n].tolist()
+        if self._recorder is not None:
+            self._recorder.extend(range(now_us + TICK_US, now_us + (ran + 1) * TICK_US, TICK_US), rec[:ran])
+        self._next_tick_us = now_us + ran * TICK_US
+        return ran
+
+    def _make_quiet_plan(self) -> tuple[Any, ...] | tuple[()]:
+        """The compiled quiet loop and its buffers, or ``()`` where :meth:`run_quiet_ticks` does not apply."""
+        from plant import kernels
+        from plant._jit import JIT_ENABLED
+
+        from . import cosim_kernels
+
+        loops = {
+            kernels.rehab_midpoint_step: cosim_kernels.rehab_quiet_ticks,
+            kernels.delta_midpoint_step: cosim_kernels.delta_quiet_ticks,
+        }
+        offered = self.plant._midpoint_kernel
+        if not (self.quiet_ticks if self.quiet_ticks is not None else JIT_ENABLED):
+            return ()
+        if offered is None or offered[0] not in loops or self._n != 3 or self._ticks_per_step != 1:
+            return ()
+        if self.integrator != "midpoint" or self.coupling._limits:
+            return ()
+        if not all(callable(getattr(d, "begin_quiet_ticks", None)) for d in self.drives):
+            return ()
+        from epos.drive import QUIET_FIELDS
+
+        step, prm, cpl = offered
+        maps = np.array([[1.0 if m[0] else 0.0, m[1], m[2]] for m in self.coupling._float_maps])
+        drv = np.zeros((3, QUIET_FIELDS))
+        return (loops[step], prm, cpl, maps, np.zeros(15), drv, np.zeros_like(drv))
+
     def _derivatives_floats(self, t_s: float, x: list[float], motor_torque: Sequence[float]) -> list[float]:
         """:meth:`_derivatives` on lists of floats (the per-tick path)."""
         n = self._n
@@ -841,11 +989,17 @@ class CoSimulation:
         return np.concatenate([qd, self.plant.forward_dynamics(q, qd, tau, self._f_ext)])
 
     def _plant_step(self, start_us: int, motor_torque: list[float]) -> None:
+        """Step the plant over ``[start_us, start_us + h]`` with the motor torques held, and record the result.
+
+        The compiled step (:meth:`CoupledPlant.kernel_midpoint_step`) where it applies (see ``__init__``),
+        else the float path (``midpoint_step_floats`` etc. over :meth:`_derivatives_floats`), else the numpy
+        path; the same bits either way (docs/cosim.md, "Compiled plant step").
+        """
         n = self._n
-        x = self._x
+        x = x_start = self._x
         end_us = start_us + self.plant_step_us
         self._motor_torque = motor_torque
-        joint_torque = self.coupling.joint_torques_floats(motor_torque, x[n:])
+        joint_torque: list[float] | None = None  # the efforts at the start of the step, for the record
         if self._release_us is not None and start_us < self._release_us:
             pass  # released in the middle of this step: it ends held
         elif not self._clamped:
@@ -853,7 +1007,15 @@ class CoSimulation:
             force = self.external_force
             self._f_ext = None if force is None else np.asarray(force(t_s, np.array(x)), dtype=float)
             try:
-                if self._float_step_fn is not None:
+                if self._kernel_step is not None and force is None:
+                    # The compiled step; None if one of its checks failed: the float path then runs the same
+                    # arithmetic and raises that check's exception (it gives the step if it does not).
+                    stepped = self._kernel_step(x, motor_torque, self._step_s)
+                    if stepped is not None:
+                        x_new, joint_torque = stepped
+                    else:
+                        x_new = self._float_step_fn(self._derivatives_floats, t_s, x, motor_torque, self._step_s)  # type: ignore[misc]
+                elif self._float_step_fn is not None:
                     x_new = self._float_step_fn(self._derivatives_floats, t_s, x, motor_torque, self._step_s)
                 else:
                     x_new = self._step_fn(self._derivatives, t_s, np.array(x), np.array(motor_torque), self._step_s).tolist()
@@ -867,6 +1029,8 @@ class CoSimulation:
                 ) from exc
             self._x = x = x_new
         if self._recorder is not None:
+            if joint_torque is None:
+                joint_torque = self.coupling.joint_torques_floats(motor_torque, x_start[n:])
             self._recorder.append(end_us, x[:n], x[n:], motor_torque, joint_torque)
 
 

@@ -15,7 +15,7 @@ import dataclasses
 import operator
 from collections import deque
 from collections.abc import Callable, Sequence
-from typing import Final, NamedTuple, Protocol, TypeAlias, runtime_checkable
+from typing import Any, Final, NamedTuple, Protocol, TypeAlias, runtime_checkable
 
 from epos.frames import CanFrame
 
@@ -263,6 +263,15 @@ class Scheduler:
         self._inbox: deque[tuple[CanFrame, Sender]] = deque()
         # Frames the drives sent at the previous tick, with the index of the sender in self.drives.
         self._echo: list[tuple[int, CanFrame]] = []
+        # A co-simulation whose ports are all the drives runs stretches of quiet ticks at once (run_quiet).
+        group = getattr(self.drives[0], "quiet_group", None) if self.drives else None
+        if group is not None and (
+            any(getattr(d, "quiet_group", None) is not group for d in self.drives)
+            or len(self.drives) != len(group.ports)
+            or tick != 100
+        ):
+            group = None
+        self._quiet_group: Any = group
 
     @property
     def now_us(self) -> int:
@@ -401,8 +410,44 @@ class Scheduler:
         target = check_whole_ticks("t_us", t_us, self.tick_us)
         if target < self._now_us:
             raise ValueError(f"t_us = {target} us lies before now_us = {self._now_us} us")
+        quiet = self._quiet_group is not None
         while self._now_us < target:
+            if quiet and self.run_quiet((target - self._now_us) // self.tick_us):
+                continue
             self.step()
+
+    def run_quiet(self, max_ticks: int) -> int:
+        """Run up to ``max_ticks`` ticks at once if nothing is on the bus and the drives have nothing to do.
+
+        For a scheduler on the ports of one :class:`~hil.cosim.CoSimulation` (else it returns 0): with no frame
+        waiting, in transit or to be echoed, it hands the stretch to :meth:`~hil.cosim.CoSimulation.run_quiet_ticks`,
+        which runs the drives' current loops and the plant compiled, with the same results as :meth:`step`
+        tick by tick. :meth:`run_until` calls it by itself.
+
+        Returns
+        -------
+        int
+            The ticks run (``now_us`` advanced by as many); 0: call :meth:`step`.
+        """
+        group = self._quiet_group
+        if group is None or max_ticks <= 0 or self._inbox or self._echo:
+            return 0
+        medium = self.medium
+        if medium is not None:
+            idle = getattr(medium, "idle_until_us", None)
+            horizon = idle() if callable(idle) else -1
+            if horizon is not None:
+                if horizon < self._now_us:
+                    return 0
+                max_ticks = min(max_ticks, (horizon - self._now_us) // self.tick_us + 1)
+        ran = int(group.run_quiet_ticks(self._now_us, max_ticks))
+        if ran:
+            last_us = self._now_us + (ran - 1) * self.tick_us
+            if medium is not None and medium.advance(last_us):
+                raise RuntimeError(f"the medium delivered frames up to {last_us} us in ticks it called idle")
+            self._ticks += ran
+            self._now_us = last_us + self.tick_us
+        return ran
 
     def run_for(self, duration_us: int) -> None:
         """Run ``duration_us / tick_us`` ticks.

@@ -42,11 +42,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from plant import kernels
 from plant.base import Matrix, Plant, SingularityError, Vector, WorkspaceError
 from plant.delta_workspace import workspace_function
 
@@ -247,103 +248,34 @@ def _vec3(values: ArrayLike, name: str) -> Vec3:
 #
 # The model is evaluated several times per integration step, on 3-vectors. Plain floats are about ten times
 # faster than numpy at this size, so the kinematics run on tuples and the public methods wrap the results
-# in arrays.
+# in arrays. The arithmetic is in plant.kernels (compiled by numba unless EPOS_HIL_NO_JIT is set; the same
+# bits either way); the wrappers here turn its status codes into exceptions.
 
-def _dot(a: Vec3, b: Vec3) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cross(a: Vec3, b: Vec3) -> Vec3:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _inverse3(rows: Mat3) -> tuple[Mat3, float]:
-    """Inverse and determinant of a 3 x 3 matrix given by rows (adjugate: columns are row cross products)."""
-    r0, r1, r2 = rows
-    c0, c1, c2 = _cross(r1, r2), _cross(r2, r0), _cross(r0, r1)
-    det = _dot(r0, c0)
-    if det == 0.0:
-        return ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), 0.0
-    k = 1.0 / det
-    return (
-        (c0[0] * k, c1[0] * k, c2[0] * k),
-        (c0[1] * k, c1[1] * k, c2[1] * k),
-        (c0[2] * k, c1[2] * k, c2[2] * k),
-    ), det
-
-
-def _matmul(a: Mat3, b: Mat3) -> Mat3:
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = b
-    return (
-        (a00 * b00 + a01 * b10 + a02 * b20, a00 * b01 + a01 * b11 + a02 * b21, a00 * b02 + a01 * b12 + a02 * b22),
-        (a10 * b00 + a11 * b10 + a12 * b20, a10 * b01 + a11 * b11 + a12 * b21, a10 * b02 + a11 * b12 + a12 * b22),
-        (a20 * b00 + a21 * b10 + a22 * b20, a20 * b01 + a21 * b11 + a22 * b21, a20 * b02 + a21 * b12 + a22 * b22),
-    )
-
-
-def _matvec(a: Mat3, v: Vec3) -> Vec3:
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
-    x, y, z = v
-    return (a00 * x + a01 * y + a02 * z, a10 * x + a11 * y + a12 * z, a20 * x + a21 * y + a22 * z)
+_dot = kernels.dot3
+_cross = kernels.cross3
+_inverse3 = kernels.inverse3
+_matmul = kernels.matmul3
+_matvec = kernels.matvec3
+_jacobian_dot = kernels.delta_jacobian_dot
 
 
 def _sphere3(c1: Vec3, c2: Vec3, c3: Vec3, radius: float, collinear_tol: float) -> Vec3:
-    # See three_sphere_intersection for the derivation.
-    n1 = (2.0 * (c3[0] - c1[0]), 2.0 * (c3[1] - c1[1]), 2.0 * (c3[2] - c1[2]))
-    n2 = (2.0 * (c3[0] - c2[0]), 2.0 * (c3[1] - c2[1]), 2.0 * (c3[2] - c2[2]))
-    c3sq = _dot(c3, c3)
-    k1 = c3sq - _dot(c1, c1)
-    k2 = c3sq - _dot(c2, c2)
-    d = _cross(n1, n2)
-    ad = (abs(d[0]), abs(d[1]), abs(d[2]))
-    j = 0 if ad[0] >= ad[1] and ad[0] >= ad[2] else (1 if ad[1] >= ad[2] else 2)
-    dj = d[j]
-    if abs(dj) <= collinear_tol * math.sqrt(_dot(n1, n1) * _dot(n2, n2)):
+    # See three_sphere_intersection for the derivation; the arithmetic is plant.kernels.delta_sphere3.
+    status, p, disc = kernels.delta_sphere3(c1, c2, c3, float(radius), float(collinear_tol))
+    _raise_for_spheres(status, c1, c2, c3, radius, disc)
+    return p
+
+
+def _raise_for_spheres(status: int, c1: Vec3, c2: Vec3, c3: Vec3, radius: float, disc: float) -> None:
+    if status == kernels.DELTA_CENTRES_COLLINEAR:
         raise SingularityError(f"forward kinematics: the sphere centres are collinear: {[c1, c2, c3]}")
-    a, b = (j + 1) % 3, (j + 2) % 3
-    p0 = [0.0, 0.0, 0.0]
-    p0[a] = (k1 * n2[b] - k2 * n1[b]) / dj
-    p0[b] = (n1[a] * k2 - n2[a] * k1) / dj
-    e = (d[0] / dj, d[1] / dj, d[2] / dj)
-    w = (p0[0] - c1[0], p0[1] - c1[1], p0[2] - c1[2])
-    dd = _dot(e, e)
-    ee = 2.0 * _dot(e, w)
-    ff = _dot(w, w) - radius * radius
-    disc = ee * ee - 4.0 * dd * ff
-    if disc < 0.0:
+    if status == kernels.DELTA_SPHERES_APART:
         raise WorkspaceError(
             f"forward kinematics: the three spheres of radius {radius} m about {[c1, c2, c3]} do not meet "
             f"(discriminant {disc:.3e} m^2 < 0): the joint angles cannot be assembled"
         )
-    qq = -0.5 * (ee + math.copysign(math.sqrt(disc), ee))
-    if qq == 0.0:
-        s_low = 0.0  # E = 0 and a double root: both solutions are s = 0
-    else:
-        if e[2] == 0.0:
-            raise SingularityError("forward kinematics: the plane of the sphere centres is vertical")
-        s_a, s_b = qq / dd, ff / qq
-        # z = p0_z + s e_z: the lower solution has the smaller s when e_z > 0.
-        s_low = min(s_a, s_b) if e[2] > 0.0 else max(s_a, s_b)
-    return (p0[0] + s_low * e[0], p0[1] + s_low * e[1], p0[2] + s_low * e[2])
-
-
-def _jacobian_dot(jac: Mat3, inv: Mat3, jx: Mat3, dc: Mat3, ddc: Mat3, qd: Vec3) -> Mat3:
-    # Jd = J_x^{-1} (Jd_q - Jd_x J); see DeltaRobot.jacobian_dot.
-    pd = _matvec(jac, qd)
-    # d/dt (p - C_i) = pd - C_i' thetad_i: the rows of Jd_x.
-    djx = (
-        (pd[0] - dc[0][0] * qd[0], pd[1] - dc[0][1] * qd[0], pd[2] - dc[0][2] * qd[0]),
-        (pd[0] - dc[1][0] * qd[1], pd[1] - dc[1][1] * qd[1], pd[2] - dc[1][2] * qd[1]),
-        (pd[0] - dc[2][0] * qd[2], pd[1] - dc[2][1] * qd[2], pd[2] - dc[2][2] * qd[2]),
-    )
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = _matmul(djx, jac)
-    rhs = (
-        (_dot(djx[0], dc[0]) + _dot(jx[0], ddc[0]) * qd[0] - a00, -a01, -a02),
-        (-a10, _dot(djx[1], dc[1]) + _dot(jx[1], ddc[1]) * qd[1] - a11, -a12),
-        (-a20, -a21, _dot(djx[2], dc[2]) + _dot(jx[2], ddc[2]) * qd[2] - a22),
-    )
-    return _matmul(inv, rhs)
+    if status == kernels.DELTA_PLANE_VERTICAL:
+        raise SingularityError("forward kinematics: the plane of the sphere centres is vertical")
 
 
 def three_sphere_intersection(centres: ArrayLike, radius_m: float, *, collinear_tol: float = 1e-12) -> Vector:
@@ -435,6 +367,13 @@ class DeltaRobot(Plant):
         self._i_b = params.i_b_kg_m2
         self._arm = params.m_b_kg * params.r_gb_m
         self._l2_cubed = params.l2_m**3
+        # The parameters of the float kernels (plant.kernels, "seed 000's Delta robot"), computed as above.
+        self._kernel_params: tuple[float, ...] = tuple(
+            float(v)
+            for v in (params.l1_m, self._a, params.l2_m, self._tol, self._l2_cubed, self._m_nt, self._i_b)
+            + (params.g_m_s2, self._arm)
+            + tuple(c for pair in _RHO_XY_F for c in pair)
+        )
 
     @property
     def params(self) -> DeltaParameters:
@@ -452,17 +391,8 @@ class DeltaRobot(Plant):
         return np.array(self._centres(_vec3(q, "q"))[0])
 
     def _centres(self, q: Vec3) -> tuple[Mat3, Mat3, Mat3]:
-        # C_i, dC_i/dtheta_i and d2C_i/dtheta_i^2 (rows).
-        l1, a = self._p.l1_m, self._a
-        (r0x, r0y), (r1x, r1y), (r2x, r2y) = _RHO_XY_F
-        c0, c1, c2 = math.cos(q[0]), math.cos(q[1]), math.cos(q[2])
-        s0, s1, s2 = l1 * math.sin(q[0]), l1 * math.sin(q[1]), l1 * math.sin(q[2])
-        g0, g1, g2 = a + l1 * c0, a + l1 * c1, a + l1 * c2
-        k0, k1, k2 = l1 * c0, l1 * c1, l1 * c2
-        centres = ((g0 * r0x, g0 * r0y, -s0), (g1 * r1x, g1 * r1y, -s1), (g2 * r2x, g2 * r2y, -s2))
-        first = ((-s0 * r0x, -s0 * r0y, -k0), (-s1 * r1x, -s1 * r1y, -k1), (-s2 * r2x, -s2 * r2y, -k2))
-        second = ((-k0 * r0x, -k0 * r0y, s0), (-k1 * r1x, -k1 * r1y, s1), (-k2 * r2x, -k2 * r2y, s2))
-        return centres, first, second
+        # C_i, dC_i/dtheta_i and d2C_i/dtheta_i^2 (rows): plant.kernels.delta_centres.
+        return kernels.delta_centres(self._kernel_params, q[0], q[1], q[2])  # type: ignore[no-any-return]
 
     def _fk(self, q: Vec3) -> Vec3:
         c = self._centres(q)[0]
@@ -544,27 +474,26 @@ class DeltaRobot(Plant):
     # -- velocities (eq. 20-28) and accelerations (eq. 29-39, 62) --------------------------------------------
 
     def _parts(self, q: Vec3) -> tuple[Vec3, Mat3, Vec3, Mat3, Mat3]:
-        # p, J_x (rows p - C_i), diag of J_q, C_i', C_i''.
-        c, dc, ddc = self._centres(q)
-        p = _sphere3(c[0], c[1], c[2], self._p.l2_m, 1e-12)
-        px, py, pz = p
-        jx = (
-            (px - c[0][0], py - c[0][1], pz - c[0][2]),
-            (px - c[1][0], py - c[1][1], pz - c[1][2]),
-            (px - c[2][0], py - c[2][1], pz - c[2][2]),
-        )
-        jq = (_dot(jx[0], dc[0]), _dot(jx[1], dc[1]), _dot(jx[2], dc[2]))
+        # p, J_x (rows p - C_i), diag of J_q, C_i', C_i'' (a parallel singularity does not matter here).
+        _, _, p, _, _, jq, jx, dc, ddc = self._jacobian_kernel(q)
         return p, jx, jq, dc, ddc
 
-    def _jx_inverse(self, jx: Mat3) -> Mat3:
-        inv, det = _inverse3(jx)
+    def _jacobian_kernel(self, q: Vec3) -> tuple[Any, ...]:
+        # plant.kernels.delta_jacobian, the spheres' failures raised (their messages name the centres).
+        result = kernels.delta_jacobian(self._kernel_params, q[0], q[1], q[2])
+        status = result[0]
+        if status != kernels.OK and status != kernels.DELTA_PARALLEL_SINGULARITY:
+            c = self._centres(q)[0]
+            _raise_for_spheres(status, c[0], c[1], c[2], self._p.l2_m, result[1])
+        return result  # type: ignore[no-any-return]
+
+    def _raise_parallel(self, det: float) -> None:
+        # |det J_x| <= tol l2^3 (plant.kernels.delta_jacobian checks it).
         l2_cubed = self._l2_cubed
-        if abs(det) <= self._tol * l2_cubed:
-            raise SingularityError(
-                f"parallel (type II) singularity: det J_x / l2^3 = {det / l2_cubed:.3e}, the forearms are "
-                "(nearly) coplanar and J_x is not invertible (eq. 27)"
-            )
-        return inv
+        raise SingularityError(
+            f"parallel (type II) singularity: det J_x / l2^3 = {det / l2_cubed:.3e}, the forearms are "
+            "(nearly) coplanar and J_x is not invertible (eq. 27)"
+        )
 
     def _check_serial(self, jq: Vec3) -> None:
         scale = self._p.l1_m * self._p.l2_m
@@ -576,11 +505,10 @@ class DeltaRobot(Plant):
             )
 
     def _jacobian(self, q: Vec3) -> tuple[Vec3, Mat3, Mat3, Vec3, Mat3, Mat3, Mat3]:
-        p, jx, jq, dc, ddc = self._parts(q)
-        inv = self._jx_inverse(jx)
-        j0, j1, j2 = jq
-        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = inv
-        jac = ((i00 * j0, i01 * j1, i02 * j2), (i10 * j0, i11 * j1, i12 * j2), (i20 * j0, i21 * j1, i22 * j2))
+        # p, J = J_x^-1 J_q, J_x^-1, diag J_q, J_x, C', C'': plant.kernels.delta_jacobian.
+        status, det, p, jac, inv, jq, jx, dc, ddc = self._jacobian_kernel(q)
+        if status == kernels.DELTA_PARALLEL_SINGULARITY:
+            self._raise_parallel(det)
         return p, jac, inv, jq, jx, dc, ddc
 
     def _jacobian_and_dot(self, q: Vec3, qd: Vec3) -> tuple[Vec3, Mat3, Mat3]:
@@ -688,30 +616,9 @@ class DeltaRobot(Plant):
     # -- dynamics (eq. 46-64) ---------------------------------------------------------------------------------
 
     def _terms(self, q: Vec3, qd: Vec3) -> tuple[Mat3, Vec3, Vec3, Mat3]:
-        # M, c, g (as tuples) and J.
-        m_nt, i_b, g0 = self._m_nt, self._i_b, self._p.g_m_s2
+        # M, c, g (as tuples) and J: plant.kernels.delta_terms.
         _, jac, jac_dot = self._jacobian_and_dot(q, qd)
-        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = jac
-        m01 = m_nt * (j00 * j01 + j10 * j11 + j20 * j21)
-        m02 = m_nt * (j00 * j02 + j10 * j12 + j20 * j22)
-        m12 = m_nt * (j01 * j02 + j11 * j12 + j21 * j22)
-        mass = (
-            (i_b + m_nt * (j00 * j00 + j10 * j10 + j20 * j20), m01, m02),
-            (m01, i_b + m_nt * (j01 * j01 + j11 * j11 + j21 * j21), m12),
-            (m02, m12, i_b + m_nt * (j02 * j02 + j12 * j12 + j22 * j22)),
-        )
-        ax, ay, az = _matvec(jac_dot, qd)  # Jd qd (m/s^2)
-        cor = (
-            m_nt * (j00 * ax + j10 * ay + j20 * az),
-            m_nt * (j01 * ax + j11 * ay + j21 * az),
-            m_nt * (j02 * ax + j12 * ay + j22 * az),
-        )
-        arm = self._arm
-        grav = (
-            g0 * (m_nt * j20 - arm * math.cos(q[0])),
-            g0 * (m_nt * j21 - arm * math.cos(q[1])),
-            g0 * (m_nt * j22 - arm * math.cos(q[2])),
-        )
+        mass, cor, grav = kernels.delta_terms(self._kernel_params, q[0], q[1], q[2], qd, jac, jac_dot)
         return mass, cor, grav, jac
 
     def dynamics_terms(self, q: ArrayLike, qd: ArrayLike) -> tuple[Matrix, Vector, Vector]:
@@ -735,9 +642,28 @@ class DeltaRobot(Plant):
         return np.array(mass), np.array(cor), np.array(grav)
 
     def mass_and_bias_floats(self, q: Sequence[float], qd: Sequence[float]) -> tuple[Mat3, Vec3]:
-        """``M(q)`` and ``c(q, qd) + g(q)`` on Python floats (:meth:`Plant.mass_and_bias_floats`), no validation."""
-        mass, cor, grav, _ = self._terms((q[0], q[1], q[2]), (qd[0], qd[1], qd[2]))
-        return mass, (cor[0] + grav[0], cor[1] + grav[1], cor[2] + grav[2])
+        """``M(q)`` and ``c(q, qd) + g(q)`` on Python floats (:meth:`Plant.mass_and_bias_floats`), no validation.
+
+        :func:`plant.kernels.delta_mass_and_bias` (compiled by numba where it can); where that reports a failed
+        check, :meth:`dynamics_terms`' path raises its exception.
+        """
+        q0, q1, q2, qd0, qd1, qd2 = float(q[0]), float(q[1]), float(q[2]), float(qd[0]), float(qd[1]), float(qd[2])
+        status, m, bias = kernels.delta_mass_and_bias(self._kernel_params, q0, q1, q2, qd0, qd1, qd2)
+        if status != kernels.OK:
+            mass, cor, grav, _ = self._terms((q0, q1, q2), (qd0, qd1, qd2))
+            return mass, (cor[0] + grav[0], cor[1] + grav[1], cor[2] + grav[2])  # only reached if nothing raised
+        return ((m[0], m[1], m[2]), (m[1], m[3], m[4]), (m[2], m[4], m[5])), bias
+
+    def coupled_midpoint_kernel(self) -> tuple[Any, tuple[float, ...]] | None:
+        """The compiled plant step of :class:`hil.cosim.CoSimulation` for this robot: ``(step, params)``.
+
+        ``step`` is :func:`plant.kernels.delta_midpoint_step` (see
+        :meth:`plant.rehab_platform.RehabPlatform.coupled_midpoint_kernel`). ``None`` for a subclass that
+        overrides :meth:`mass_and_bias_floats`: the kernel would not see it.
+        """
+        if type(self).mass_and_bias_floats is not DeltaRobot.mass_and_bias_floats:
+            return None
+        return kernels.delta_midpoint_step, self._kernel_params
 
     def mass_matrix(self, q: ArrayLike) -> Matrix:
         """``M(q) = I_b 1 + m_nt J^T J`` (kg m^2), eq. 63; at least ``I_b`` in every direction."""

@@ -42,6 +42,12 @@ Where this model departs from the printed equations (each one checked against an
 Eq. 8's root is a parameter (``ik_root_sign_2``): the shipped file takes the mirror image of eq. 7, which makes
 the mechanism symmetric about ``y = 0``; the printed root puts both elbows on one side (the reasons are in the
 parameter file and the docs). Geometry and masses come from ``plant/params/rehab_platform.toml``.
+
+The float arithmetic of the kinematics and dynamics (``_direct_floats``, ``_pose_floats``,
+``_reduce_actuated_floats``, ``mass_and_bias_floats``) lives in :mod:`plant.kernels`, compiled by numba unless
+``EPOS_HIL_NO_JIT`` is set; the methods here turn its status codes into the exceptions and messages, and
+:meth:`RehabPlatform.coupled_midpoint_kernel` hands the co-simulation its compiled step (docs/cosim.md,
+"Compiled plant step").
 """
 
 from __future__ import annotations
@@ -59,6 +65,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import lapack
 
+from plant import kernels
 from plant.base import FloatRows, Matrix, Plant, SingularityError, Vector, WorkspaceError
 
 __all__ = [
@@ -350,6 +357,7 @@ class _Pose(NamedTuple):
     big_y1: float  # y_p + (b - l) / 2
     big_y2: float  # y_p + (l - b) / 2
     big_z: float  # z_p - d - h_1
+    kernel: tuple[float, ...]  # the same quantities as plant.kernels.rehab_pose returns them
 
 
 def _vector(values: ArrayLike, name: str, size: int = 3) -> Vector:
@@ -452,6 +460,17 @@ class RehabPlatform(Plant):
         # dV/dq_full (eq. 50) of z_p, of theta_i (times cos(theta_i)), of z_1 and z_2, of z_3.
         g0 = p.g_m_s2
         self._gravity_weights = (-g0 * p.mp_kg, -g0 * p.m1_kg * p.l1g_m, -g0 * p.m2_kg, -g0 * p.m3_kg)
+        # The parameters of the float kernels (plant.kernels, "seed 003's rehabilitation platform"), each value
+        # computed as the float path computed it (l2 ** 2 by Python's pow, once here).
+        self._kernel_params: tuple[float, ...] = tuple(
+            float(v)
+            for v in (
+                (p.l1_m, self._a, p.d_m, p.h1_m, p.l2_m, p.l2_m**2, p.l3_m, p.l3g_m, p.j2_kg_m2, self._s, self._k1)
+                + (p.singularity_sine_min, p.dk_root_sign)
+                + self._m_list[:12]
+                + self._gravity_weights
+            )
+        )
 
     # -- parameters ---------------------------------------------------------------------------------------
 
@@ -530,27 +549,18 @@ class RehabPlatform(Plant):
         return np.array(self._direct_floats(t1, t2, x))
 
     def _direct_floats(self, t1: float, t2: float, x: float) -> tuple[float, float, float]:
-        """:meth:`_direct` on Python floats."""
-        prm = self._p
-        r2 = prm.l2_m**2 - x * x
-        if not r2 > 0.0:
-            raise WorkspaceError(f"RehabPlatform: |x*| = {abs(x):.6g} m must be < l_2 = {prm.l2_m} m (eq. 10)")
-        yc1 = prm.l1_m * math.cos(t1) - self._a
-        zc1 = prm.l1_m * math.sin(t1) + prm.d_m + prm.h1_m
-        yc2 = prm.l1_m * math.cos(t2) + self._a
-        zc2 = prm.l1_m * math.sin(t2) + prm.d_m + prm.h1_m
-        dy, dz = yc2 - yc1, zc2 - zc1
-        dist2 = dy * dy + dz * dz
-        if dist2 == 0.0:
+        """:meth:`_direct` on Python floats (the arithmetic is :func:`plant.kernels.rehab_direct`)."""
+        status, yp, zp, r2, dist2 = kernels.rehab_direct(self._kernel_params, float(t1), float(t2), float(x))
+        if status == kernels.REHAB_X_BEYOND_RODS:
+            raise WorkspaceError(f"RehabPlatform: |x*| = {abs(x):.6g} m must be < l_2 = {self._p.l2_m} m (eq. 10)")
+        if status == kernels.REHAB_CIRCLES_COINCIDE:
             raise SingularityError(f"RehabPlatform: joints {(t1, t2, x)}: the rods' circles coincide")
-        arg = r2 / dist2 - 0.25
-        if arg < 0.0:
+        if status == kernels.REHAB_ARMS_APART:
             raise WorkspaceError(
                 f"RehabPlatform: joints {(t1, t2, x)} put the arms' tips "
                 f"{math.sqrt(dist2):.6g} m apart, more than the rods reach (2 r = {2.0 * math.sqrt(r2):.6g} m)"
             )
-        lam = prm.dk_root_sign * math.sqrt(arg)
-        return (x, 0.5 * (yc1 + yc2) - lam * dz, 0.5 * (zc1 + zc2) + lam * dy)
+        return (x, yp, zp)
 
     def forward_kinematics(self, q: Vector) -> Vector:
         """Platform pose ``(x_p, y_p, z_p)`` (m) of the actuated joints ``q`` (eq. 10-14).
@@ -587,38 +597,29 @@ class RehabPlatform(Plant):
     ) -> _Pose:
         """:meth:`_pose` on Python floats (the platform pose is found by :meth:`_direct_floats` if not given).
 
-        ``full=False`` leaves ``q_full`` as the platform pose alone (what the dynamics need of it).
+        ``full=False`` leaves ``q_full`` as the platform pose alone (what the dynamics need of it). The
+        arithmetic and the checks are :func:`plant.kernels.rehab_pose`; the redundant coordinates of
+        ``full=True`` are computed here from its results.
         """
         prm = self._p
         _, yp, zp = self._direct_floats(t1, t2, x) if platform is None else platform
-        c1, s1, c2, s2 = math.cos(t1), math.sin(t1), math.cos(t2), math.sin(t2)
-        big_y1, big_y2, big_z = yp + self._a, yp - self._a, zp - prm.d_m - prm.h1_m
-        v1 = (x, big_y1 - prm.l1_m * c1, big_z - prm.l1_m * s1)
-        v2 = (x, big_y2 - prm.l1_m * c2, big_z - prm.l1_m * s2)
-        sf = -x / prm.l2_m
-        cf = math.sqrt(max(0.0, 1.0 - sf * sf))
-        eps = prm.singularity_sine_min
-        if cf < eps:
-            raise SingularityError(f"RehabPlatform: x* = {x:.6g} m tilts the rods to cos(phi) = {cf:.3g} (eq. 22)")
-        r_yz = prm.l2_m * cf  # length of both rods' projections on the y z plane
-        cross = (v1[1] * v2[2] - v1[2] * v2[1]) / (r_yz * r_yz)
-        if abs(cross) < eps:
+        status, value, k = kernels.rehab_pose(self._kernel_params, float(t1), float(t2), float(x), float(yp), float(zp))
+        if status == kernels.REHAB_RODS_TILTED:
+            raise SingularityError(f"RehabPlatform: x* = {x:.6g} m tilts the rods to cos(phi) = {value:.3g} (eq. 22)")
+        if status == kernels.REHAB_RODS_PARALLEL:
             raise SingularityError(
                 f"RehabPlatform: joints {(t1, t2, x)}: the rods are parallel in the y z plane "
-                f"(sine {cross:.3g}; parallel singularity, det J_x = 0 in eq. 17)"
+                f"(sine {value:.3g}; parallel singularity, det J_x = 0 in eq. 17)"
             )
-        cb = yp / prm.l3_m
-        if abs(cb) >= 1.0:
+        if status == kernels.REHAB_Y_BEYOND_PARALLELOGRAM:
             raise WorkspaceError(
                 f"RehabPlatform: y_p = {yp:.6g} m is beyond the parallelogram's reach l_3 = {prm.l3_m} m (eq. 31)"
             )
-        sb = math.sqrt(1.0 - cb * cb)  # the parallelogram hangs below its hinge: beta in (0, pi)
-        if sb < eps:
+        if status == kernels.REHAB_PARALLELOGRAM_FLAT:
             raise SingularityError(
-                f"RehabPlatform: y_p = {yp:.6g} m stretches the parallelogram flat (sin beta = {sb:.3g})"
+                f"RehabPlatform: y_p = {yp:.6g} m stretches the parallelogram flat (sin beta = {value:.3g})"
             )
-        a1 = math.atan2(v1[2], v1[1])
-        a2 = math.atan2(v2[2], v2[1])
+        c1, s1, c2, s2, cb, sb, cf, sf, a1, a2, ca1, sa1, ca2, sa2, v1y, v1z, v2y, v2z, big_y1, big_y2, big_z = k
         s = self._s
         q_full = (x, yp, zp) if not full else (
             x,
@@ -637,24 +638,7 @@ class RehabPlatform(Plant):
             a2,
         )
         return _Pose(
-            q_full,
-            c1,
-            s1,
-            c2,
-            s2,
-            cb,
-            sb,
-            cf,
-            sf,
-            math.cos(a1),
-            math.sin(a1),
-            math.cos(a2),
-            math.sin(a2),
-            v1,
-            v2,
-            big_y1,
-            big_y2,
-            big_z,
+            q_full, c1, s1, c2, s2, cb, sb, cf, sf, ca1, sa1, ca2, sa2, (x, v1y, v1z), (x, v2y, v2z), big_y1, big_y2, big_z, k
         )
 
     def _check_serial(self, pose: _Pose) -> None:
@@ -890,110 +874,28 @@ class RehabPlatform(Plant):
         then holds a single new dependent coordinate. Solving in that order gives ``B = [I; -J_e^-1 J_d]``
         and ``B_dot q#_dot = [0; -J_e^-1 J_full_dot q_full_dot]`` exactly as the LU solve of :meth:`_reduce`
         does (the tests hold the two to rounding). This path runs at every evaluation of the forward
-        dynamics, so it is written out on Python floats (numpy's per-call overhead on 14 x 3 arrays costs
-        several times the arithmetic) and uses the structure of ``B``: with ``b_y``, ``b_z`` its rows of
-        ``y_p``, ``z_p`` and ``e_0``, ``e_1`` unit rows, the rods' centres are ``s b_y - k e_0`` ... (eq.
-        28-29), ``beta`` and ``z_3`` are multiples of ``b_y`` (eq. 31), ``x_p``, ``theta_i``, ``phi`` are
-        (multiples of) unit rows, so ``B^T M_full B`` collapses to a few outer products.
+        dynamics, so it is written out on floats (numpy's per-call overhead on 14 x 3 arrays costs several
+        times the arithmetic), in :func:`plant.kernels.rehab_reduce` (compiled by numba where it can), and
+        uses the structure of ``B``: with ``b_y``, ``b_z`` its rows of ``y_p``, ``z_p`` and ``e_0``, ``e_1``
+        unit rows, the rods' centres are ``s b_y - k e_0`` ... (eq. 28-29), ``beta`` and ``z_3`` are
+        multiples of ``b_y`` (eq. 31), ``x_p``, ``theta_i``, ``phi`` are (multiples of) unit rows, so
+        ``B^T M_full B`` collapses to a few outer products. The rows of ``B`` are assembled here.
 
         Returns ``(M, c, g, B)``: ``M`` as 3 rows; ``B`` as 14 rows in :data:`FULL_COORDINATES` order with
         columns ``(theta_1, theta_2, x*)`` if ``rows`` is true, else empty.
         """
         prm = self._p
-        l1, s, k1 = prm.l1_m, self._s, self._k1
-        m = self._m_list
-        x, v1y, v1z = pose.v1
-        _, v2y, v2z = pose.v2
-        det = v1y * v2z - v1z * v2y
-        if det == 0.0:
+        s, k1 = self._s, self._k1
+        status, (m00, m01, m02, m11, m12, m22), cor, grav, r = kernels.rehab_reduce(
+            self._kernel_params, float(pose.v1[0]), pose.kernel, float(t1d), float(t2d), float(xd)
+        )
+        if status == kernels.REHAB_J_E_SINGULAR:
             raise SingularityError("RehabPlatform: the rods are parallel in the y z plane (J_e of eq. 40 singular)")
-        c1, s1, c2, s2 = pose.c1, pose.s1, pose.c2, pose.s2
-        cb, sb, cf, sf = pose.cb, pose.sb, pose.cf, pose.sf
-        ca1, sa1, ca2, sa2 = pose.ca1, pose.sa1, pose.ca2, pose.sa2
-        j1 = l1 * (pose.big_y1 * s1 - pose.big_z * c1)
-        j2 = l1 * (pose.big_y2 * s2 - pose.big_z * c2)
-        # Rod equations (rows 1-2 of eq. 36): [v1y v1z; v2y v2z] (y_dot, z_dot) = -(j1 t1_dot + x x_dot, j2 t2_dot + x x_dot)
-        inv = 1.0 / det
-        by0, by1, by2 = -v2z * j1 * inv, v1z * j2 * inv, (-v2z + v1z) * x * inv
-        bz0, bz1, bz2 = v2y * j1 * inv, -v1y * j2 * inv, (v2y - v1y) * x * inv
-        r_yz = prm.l2_m * cf  # |v_i| in the y z plane: the alpha rows' own coefficient
-        kb = -1.0 / (prm.l3_m * sb)  # beta = kb y_p (eq. 31)
-        l3gcb = prm.l3g_m * cb  # z_3 = l3gcb beta
-        phi2 = -1.0 / r_yz  # phi = phi2 x_p (eq. 22)
-        own1 = l1 * (sa1 * s1 + ca1 * c1)
-        own2 = l1 * (sa2 * s2 + ca2 * c2)
-        a10, a11, a12 = (ca1 * bz0 - sa1 * by0 - own1) / r_yz, (ca1 * bz1 - sa1 * by1) / r_yz, (ca1 * bz2 - sa1 * by2) / r_yz
-        a20, a21, a22 = (ca2 * bz0 - sa2 * by0) / r_yz, (ca2 * bz1 - sa2 * by1 - own2) / r_yz, (ca2 * bz2 - sa2 * by2) / r_yz
-        # q_full_dot = B q#_dot (eq. 60): the rates the convective terms need.
-        yd = by0 * t1d + by1 * t2d + by2 * xd
-        zd = bz0 * t1d + bz1 * t2d + bz2 * xd
-        bd = kb * yd
-        fd = phi2 * xd
-        a1d = a10 * t1d + a11 * t2d + a12 * xd
-        a2d = a20 * t1d + a21 * t2d + a22 * xd
-        # J_full_dot q_full_dot (as _convective, written out).
-        v1yd = yd + l1 * s1 * t1d
-        v1zd = zd - l1 * c1 * t1d
-        v2yd = yd + l1 * s2 * t2d
-        v2zd = zd - l1 * c2 * t2d
-        t1d2, t2d2 = t1d * t1d, t2d * t2d
-        xd2 = xd * xd
-        g0 = xd2 + v1yd * v1yd + v1zd * v1zd + l1 * t1d2 * (v1y * c1 + v1z * s1)
-        g1 = xd2 + v2yd * v2yd + v2zd * v2zd + l1 * t2d2 * (v2y * c2 + v2z * s2)
-        g9 = a1d * a1d * (ca1 * v1z - sa1 * v1y) + 2.0 * a1d * (ca1 * v1yd + sa1 * v1zd) + l1 * t1d2 * (sa1 * c1 - ca1 * s1)
-        g10 = a2d * a2d * (ca2 * v2z - sa2 * v2y) + 2.0 * a2d * (ca2 * v2yd + sa2 * v2zd) + l1 * t2d2 * (sa2 * c2 - ca2 * s2)
-        # The same substitution with the right-hand side -J_full_dot q_full_dot: w = B_dot q#_dot, then M_full w
-        # plus M_full_dot q_full_dot (eq. 55) and -dT/dq_full (the phi entry of eq. 56).
-        wy = (v1z * g1 - v2z * g0) * inv
-        wz = (v2y * g0 - v1y * g1) * inv
-        wb = (-cb * bd * bd - wy / prm.l3_m) / sb
-        j2i = prm.j2_kg_m2
-        m_alpha = j2i * cf * cf
-        sin2f = 2.0 * sf * cf
-        w5 = m[5] * (s * wy - k1 * c1 * t1d2)
-        w6 = m[6] * (s * wz - k1 * s1 * t1d2)
-        w7 = m[7] * (s * wy - k1 * c2 * t2d2)
-        w8 = m[8] * (s * wz - k1 * s2 * t2d2)
-        w10 = m[10] * (l3gcb * wb - prm.l3g_m * sb * bd * bd)
-        w11 = m[11] * (sf * fd * fd / cf) + 0.5 * j2i * sin2f * (a1d * a1d + a2d * a2d)
-        w12 = m_alpha * ((-g9 - sa1 * wy + ca1 * wz) / r_yz) - j2i * sin2f * fd * a1d
-        w13 = m_alpha * ((-g10 - sa2 * wy + ca2 * wz) / r_yz) - j2i * sin2f * fd * a2d
-        # c = B^T w, grouped by the rows' structure.
-        cy = m[1] * wy + s * (w5 + w7) + kb * (m[9] * wb + l3gcb * w10)
-        cz = m[2] * wz + s * (w6 + w8)
-        cor = (
-            cy * by0 + cz * bz0 + k1 * (c1 * w6 - s1 * w5) + a10 * w12 + a20 * w13,
-            cy * by1 + cz * bz1 + k1 * (c2 * w8 - s2 * w7) + a11 * w12 + a21 * w13,
-            cy * by2 + cz * bz2 + phi2 * w11 + a12 * w12 + a22 * w13,
-        )
-        # g = B^T dV/dq_full (eq. 50): z_p, theta_1, theta_2, z_1, z_2 and z_3 carry weight.
-        g_p, g_arm, g_rod, g_par = self._gravity_weights
-        gy = kb * l3gcb * g_par
-        gz = g_p + s * (g_rod + g_rod)
-        grav = (
-            gy * by0 + gz * bz0 + g_arm * c1 + k1 * c1 * g_rod,
-            gy * by1 + gz * bz1 + g_arm * c2 + k1 * c2 * g_rod,
-            gy * by2 + gz * bz2,
-        )
-        # M = B^T M_full B (eq. 64).
-        ay = m[1] + s * s * (m[5] + m[7]) + kb * kb * (m[9] + m[10] * l3gcb * l3gcb)
-        az = m[2] + s * s * (m[6] + m[8])
-        sk = s * k1
-        # the rods' centres' cross terms: u e_0^T + e_0 u^T and t e_1^T + e_1 t^T
-        p6, p5, p8, p7 = sk * m[6] * c1, sk * m[5] * s1, sk * m[8] * c2, sk * m[7] * s2
-        u0, u1, u2 = p6 * bz0 - p5 * by0, p6 * bz1 - p5 * by1, p6 * bz2 - p5 * by2
-        t0, t1, t2 = p8 * bz0 - p7 * by0, p8 * bz1 - p7 * by1, p8 * bz2 - p7 * by2
-        m00 = ay * by0 * by0 + az * bz0 * bz0 + m_alpha * (a10 * a10 + a20 * a20)
-        m00 += m[3] + k1 * k1 * (m[5] * s1 * s1 + m[6] * c1 * c1) + 2.0 * u0
-        m11 = ay * by1 * by1 + az * bz1 * bz1 + m_alpha * (a11 * a11 + a21 * a21)
-        m11 += m[4] + k1 * k1 * (m[7] * s2 * s2 + m[8] * c2 * c2) + 2.0 * t1
-        m22 = ay * by2 * by2 + az * bz2 * bz2 + m_alpha * (a12 * a12 + a22 * a22) + m[0] + m[11] * phi2 * phi2
-        m01 = ay * by0 * by1 + az * bz0 * bz1 + m_alpha * (a10 * a11 + a20 * a21) + u1 + t0
-        m02 = ay * by0 * by2 + az * bz0 * bz2 + m_alpha * (a10 * a12 + a20 * a22) + u2
-        m12 = ay * by1 * by2 + az * bz1 * bz2 + m_alpha * (a11 * a12 + a21 * a22) + t2
         mass: FloatRows = ((m00, m01, m02), (m01, m11, m12), (m02, m12, m22))
         if not rows:
             return mass, cor, grav, ()
+        by0, by1, by2, bz0, bz1, bz2, kb, l3gcb, phi2, a10, a11, a12, a20, a21, a22 = r
+        c1, s1, c2, s2 = pose.c1, pose.s1, pose.c2, pose.s2
         be0, be1, be2 = kb * by0, kb * by1, kb * by2
         b: FloatRows = (
             (0.0, 0.0, 1.0),  # x_p
@@ -1073,12 +975,36 @@ class RehabPlatform(Plant):
         """``M(q)`` and ``c(q, qd) + g(q)`` on Python floats (:meth:`Plant.mass_and_bias_floats`), no validation.
 
         The arithmetic of :meth:`dynamics_terms` without its arrays: the fixed-step loop of a co-simulation
-        calls this at every stage of every plant step (twice per 100 us tick with the midpoint rule).
+        calls this at every stage of every plant step (twice per 100 us tick with the midpoint rule). It is
+        :func:`plant.kernels.rehab_mass_and_bias` (compiled by numba where it can); where that reports a
+        failed check, the same kernels are run one by one to raise the exception of that check.
+
+        Raises
+        ------
+        WorkspaceError, SingularityError
+            ``q`` is not a regular configuration (as :meth:`dynamics_terms`).
         """
         t1, t2, x = q
         t1d, t2d, xd = qd
-        mass, cor, grav, _ = self._reduce_actuated_floats(self._pose_floats(t1, t2, x, full=False), t1d, t2d, xd)
-        return mass, (cor[0] + grav[0], cor[1] + grav[1], cor[2] + grav[2])
+        status, m, bias = kernels.rehab_mass_and_bias(
+            self._kernel_params, float(t1), float(t2), float(x), float(t1d), float(t2d), float(xd)
+        )
+        if status != kernels.OK:
+            mass, cor, grav, _ = self._reduce_actuated_floats(self._pose_floats(t1, t2, x, full=False), t1d, t2d, xd)
+            return mass, (cor[0] + grav[0], cor[1] + grav[1], cor[2] + grav[2])  # only reached if nothing raised
+        return ((m[0], m[1], m[2]), (m[1], m[3], m[4]), (m[2], m[4], m[5])), bias
+
+    def coupled_midpoint_kernel(self) -> tuple[Any, tuple[float, ...]] | None:
+        """The compiled plant step of :class:`hil.cosim.CoSimulation` for this platform: ``(step, params)``.
+
+        ``step`` is :func:`plant.kernels.rehab_midpoint_step`, called as ``step(params, coupling_params, x, u,
+        dt)`` (see there); ``params`` the platform's parameter tuple. A plant that offers this method lets
+        ``hil.cosim.CoupledPlant`` run whole midpoint steps in one call (docs/cosim.md, "Compiled plant step").
+        ``None`` for a subclass that overrides :meth:`mass_and_bias_floats`: the kernel would not see it.
+        """
+        if type(self).mass_and_bias_floats is not RehabPlatform.mass_and_bias_floats:
+            return None
+        return kernels.rehab_midpoint_step, self._kernel_params
 
     def task_space_dynamics(self, q: Vector, qd: Vector) -> DynamicsTerms:
         """The seed's platform-space model ``M_bar X_ddot + V_bar X_dot + G_bar = F`` (eq. 63-64).

@@ -479,6 +479,34 @@ class PdoService:
                 frames.append(frame)
         return frames
 
+    def idle_through(self, operational: bool, stable: frozenset[tuple[int, int]]) -> bool:
+        """Whether :meth:`advance` would send, apply and change nothing but its clock at the coming ticks.
+
+        True when nothing is latched and, if ``operational``, every event-driven TPDO maps only objects of
+        ``stable`` (the caller guarantees that their values do not change meanwhile), has no change pending
+        and samples now what it last sent. A caller running several ticks at once asks this first and
+        then gives the time of the last tick it ran to :meth:`take_time`.
+        """
+        if self._latched:
+            return False
+        if not operational:
+            return not self._operational and not self._sync_rx
+        for tpdo in self._event_tpdos:
+            if tpdo.change_pending or tpdo.last_data is None:
+                return False
+            if any((index, subindex) not in stable for index, subindex, _, _ in self._tx_layouts[tpdo.number - 1]):
+                return False
+            if self._sample(tpdo) != tpdo.last_data:
+                return False
+        return True
+
+    def take_time(self, now_us: int, operational: bool) -> None:
+        """What :meth:`advance` does at a tick where :meth:`idle_through` said it has nothing to do."""
+        assert now_us >= self._now_us, f"time went backwards: {now_us} < {self._now_us}"
+        self._now_us = now_us
+        if operational:
+            self._operational = True
+
     def next_deadline_us(self) -> int | None:
         """When :meth:`advance` next has work without new input.
 

@@ -387,6 +387,36 @@ class DeviceStateMachine:
         deadline = self._deadline_us
         return deadline is None or deadline > now_us
 
+    def settled_through(self, now_us: int, last_us: int) -> bool:
+        """Whether :meth:`settled` would say True at every time from ``now_us`` to ``last_us``, taking no time.
+
+        For a caller that runs several ticks at once (``epos.EposDrive.end_quiet_ticks``): it asks first, runs
+        the ticks, then gives the time of the last one it ran to :meth:`take_time`.
+        """
+        last = self._now_us
+        if last is not None and now_us < last:
+            return False
+        state = self._state
+        if state in _UNSETTLED_STATES:
+            return state is _ST_START
+        if self._command_pending and state not in _DEFERRING_STATES:
+            return False
+        deadline = self._deadline_us
+        return deadline is None or deadline > last_us
+
+    def take_time(self, now_us: int) -> None:
+        """Take the time ``now_us`` as :meth:`settled` does (after :meth:`settled_through` said True up to it).
+
+        Raises
+        ------
+        ValueError
+            If ``now_us`` is earlier than a time given before.
+        """
+        last = self._now_us
+        if last is not None and now_us < last:
+            raise ValueError(f"time went backwards: {now_us} us after {last} us")
+        self._now_us = now_us
+
     # ---------------------------------------------------------------------------------- outputs
 
     def statusword(self, *, remote: bool, extra: int = 0) -> int:

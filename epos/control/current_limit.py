@@ -47,6 +47,14 @@ class I2tLimiter:
         self.mean_square_a2 = 0.0
         self.active = False
 
+    def decay_for(self, tau_s: float) -> float:
+        """The per-sample decay of the mean square for the time constant ``tau_s`` (cached as :meth:`limit_a`
+        caches it: calling this first changes nothing that :meth:`limit_a` would not)."""
+        if tau_s != self._tau_s:
+            self._tau_s = tau_s
+            self._decay = math.exp(-self.period_s / tau_s)
+        return self._decay
+
     def limit_a(self, peak_a: float, continuous_a: float, tau_s: float) -> float:
         """The current limit for the next sample."""
         if tau_s != self._tau_s:

@@ -114,6 +114,12 @@ class PiCurrentController:
         self._ki_v_per_a_s = float(ki_v_per_a_s)
         self._ki_t_v_per_a = float(ki_v_per_a_s) * self.period_us * 1e-6
 
+    @property
+    def sample_gains(self) -> tuple[float, float]:
+        """``(kp, ki T)``: the proportional gain and the integrator's increment per volt of error and sample
+        (what :meth:`update` uses; for a compiled loop that must repeat it bit for bit)."""
+        return self._kp_v_per_a, self._ki_t_v_per_a
+
     def reset(self, integrator_v: float = 0.0) -> None:
         """Set the integrator state (0 by default) and clear ``saturated``.
 

@@ -278,6 +278,12 @@ class DcMotor:
         self.omega_rad_s = self._oc_ww * w + self._oc_wl * load_torque_nm
         self.angle_rad += self._oc_tw * w + self._oc_tl * load_torque_nm
 
+    @property
+    def electrical_coefficients(self) -> tuple[float, float, float, float, float]:
+        """``(k_e, e^-x, (1 - e^-x) / R, m, (1 - m) / R)``: the constants :meth:`step_electrical` uses, in that
+        order (for a compiled loop that must repeat it bit for bit)."""
+        return self._back_emf_v_s_rad, self._el_decay, self._el_gain, self._el_mean_i, self._el_mean_u
+
     def step_electrical(self, voltage_v: float, omega_rad_s: float) -> float:
         """Advance the winding current one period with voltage and shaft speed held.
 

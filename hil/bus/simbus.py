@@ -760,6 +760,35 @@ class SimBus:
         tickets += [item[1] for item in self._in_flight if item[1] >= 0]
         return min(tickets) if tickets else None
 
+    def idle_until_us(self) -> int | None:
+        """The last time up to which :meth:`advance` delivers nothing, if no frame is enqueued meanwhile.
+
+        Frames may be on their way: a frame being sent ends at its end-of-frame instant, a waiting or delayed
+        one cannot end before it starts, which is not before the bus is free, and an error frame of the fault
+        model not before its instant. Deciding arbitration earlier or later does not change what is
+        delivered when (events are decided in time order either way).
+
+        Returns
+        -------
+        int or None
+            ``None`` if nothing is on its way and no error frame is ever due; else the last whole microsecond
+            ``t`` at which ``advance(t)`` still delivers nothing (it may lie before the medium's time).
+        """
+        bounds = []
+        if self._in_flight:
+            bounds.append(self._in_flight[0][0])
+        free_ns = self._bus_free_ns
+        if self._ready:
+            bounds.append(free_ns)
+        if self._future:
+            bounds.append(max(min(item[0] for item in self._future), free_ns))
+        error_ns = self._next_error_ns()
+        if error_ns is not None:
+            bounds.append(max(error_ns, free_ns))
+        if not bounds:
+            return None
+        return (min(bounds) - 1) // 1000
+
     def pending(self) -> int:
         """Frames still on their way (waiting, delayed or being sent)."""
         return len(self._future) + len(self._ready) + sum(1 for item in self._in_flight if item[1] >= 0)

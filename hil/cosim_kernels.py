@@ -1,0 +1,262 @@
+"""Quiet ticks of a co-simulation in one compiled call: the drives' current loops, the plant step, the shafts.
+
+Most 100 us ticks of a co-simulation carry no frame and no 1 kHz task: each drive only runs its current loop on
+a demand that stays constant, and the plant takes one step. :meth:`hil.cosim.CoSimulation.run_quiet_ticks`
+runs a stretch of such ticks through :func:`rehab_quiet_ticks` or :func:`delta_quiet_ticks` (numba, see
+:mod:`plant._jit`), with the same
+arithmetic, in the same order, as ``epos.EposDrive._drive_step``, ``hil.cosim.CoSimulation._tick`` and the
+compiled plant step: the same bits as ticking one by one (tests/unit/hil/test_cosim_quiet_ticks.py runs both).
+
+Each drive's data is one row of ``drv`` in the layout of :data:`epos.drive.QUIET_LAYOUT`
+(``EposDrive.begin_quiet_ticks`` fills it, ``end_quiet_ticks`` takes it back). A tick is run whole or not at
+all: the loop stops before a tick in which a drive's winding current would trip the over-current protection,
+its I2t limit would switch on or off (a statusword bit), or the plant step fails; the caller runs that tick the
+ordinary way, which reports it.
+
+numba caches a compiled function by its own file only: the plant kernels called from here are compiled into
+these, so a change of ``plant/kernels.py`` must be followed by a change of this file.
+:data:`PLANT_KERNELS_SHA256` is that file's hash, and a test fails when it is stale.
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from plant._jit import kernel
+from plant.kernels import OK, delta_midpoint_step, rehab_midpoint_step
+
+__all__ = ["PLANT_KERNELS_SHA256", "RECORD_WIDTH", "delta_quiet_ticks", "rehab_quiet_ticks"]
+
+#: sha256 of plant/kernels.py as these kernels were last compiled against (see the module docstring).
+PLANT_KERNELS_SHA256: Final = "f4b2472ae785b795de0f1559a99c0806f88d9a7cbb04f4bbde6febe07415ac02"
+
+#: One record row per tick: ``q`` (3), ``qd`` (3), the motor torques (3), the joint efforts (3).
+RECORD_WIDTH: Final = 12
+
+# Columns of a drive row (epos.drive.QUIET_LAYOUT); a test checks them against the layout's names.
+_DEMAND, _PEAK, _CONT, _I2T_DECAY, _KP, _KI_T, _SUPPLY = 0, 1, 2, 3, 4, 5, 6
+_KE, _EL_DECAY, _EL_GAIN, _EL_MEAN_I, _EL_MEAN_U, _KT, _OVERCURRENT, _AVG_COEF = 7, 8, 9, 10, 11, 12, 13, 14
+_CURRENT, _AVERAGE, _INTEGRATOR, _PI_SAT, _PS_SAT, _MEAN_SQUARE, _I2T_ACTIVE = 15, 16, 17, 18, 19, 20, 21
+_OMEGA, _ANGLE, _SAMPLE, _CLAMPED, _LIMIT, _TORQUE = 22, 23, 24, 25, 26, 27
+
+
+@kernel
+def drive_current_tick(row: NDArray[np.float64], out: NDArray[np.float64]) -> bool:
+    """One tick of one drive's current loop from ``row`` into ``out`` (same layout); False: stop before it.
+
+    ``EposDrive._drive_step`` in a power state with the shaft external, written out: the averager, the I2t
+    limit, the demand's clamp, the PI regulator with its anti-windup, the power stage, the winding's exact
+    step, the torque, the over-current compare, the I2t update. Python's ``min``/``max`` are spelled as they
+    choose (the first argument unless the second is strictly smaller/larger).
+    """
+    for j in range(row.shape[0]):
+        out[j] = row[j]
+    measured = row[_CURRENT]
+    out[_SAMPLE] = measured
+    average = row[_AVERAGE]
+    out[_AVERAGE] = average + (measured - average) * row[_AVG_COEF]
+    # I2tLimiter.limit_a
+    cont = row[_CONT]
+    peak = row[_PEAK]
+    mean_square = row[_MEAN_SQUARE]
+    active = cont < peak and mean_square >= cont * cont
+    if active != (row[_I2T_ACTIVE] != 0.0):
+        return False
+    if active:
+        limit = peak if peak < cont else cont
+    else:
+        limit = peak
+    out[_LIMIT] = limit
+    demand = row[_DEMAND]
+    low = demand if demand < limit else limit
+    neg_limit = -limit
+    demand = low if low > neg_limit else neg_limit
+    out[_CLAMPED] = demand
+    # PiCurrentController.update and clamp_and_integrate
+    supply = row[_SUPPLY]
+    error = demand - measured
+    integrator = row[_INTEGRATOR]
+    unclamped = row[_KP] * error + integrator
+    if unclamped > supply:
+        voltage = supply
+        saturated = True
+        integrate = error < 0.0
+    elif unclamped < -supply:
+        voltage = -supply
+        saturated = True
+        integrate = error > 0.0
+    else:
+        voltage = unclamped
+        saturated = False
+        integrate = True
+    if integrate:
+        integrator += row[_KI_T] * error
+    if integrator > supply:
+        integrator = supply
+    elif integrator < -supply:
+        integrator = -supply
+    out[_INTEGRATOR] = integrator
+    out[_PI_SAT] = 1.0 if saturated else 0.0
+    # PowerStage.terminal_voltage (enabled)
+    if voltage >= supply:
+        terminal = supply
+        out[_PS_SAT] = 1.0
+    elif voltage <= -supply:
+        terminal = -supply
+        out[_PS_SAT] = 1.0
+    else:
+        terminal = voltage
+        out[_PS_SAT] = 0.0
+    # DcMotor.step_electrical
+    current = row[_CURRENT]
+    drive_v = terminal - row[_KE] * row[_OMEGA]
+    new_current = row[_EL_DECAY] * current + row[_EL_GAIN] * drive_v
+    mean_current = row[_EL_MEAN_I] * current + row[_EL_MEAN_U] * drive_v
+    if abs(new_current) > row[_OVERCURRENT]:
+        return False
+    out[_CURRENT] = new_current
+    out[_TORQUE] = row[_KT] * mean_current
+    # I2tLimiter.update(measured)
+    square = measured * measured
+    out[_MEAN_SQUARE] = square + (mean_square - square) * row[_I2T_DECAY]
+    return True
+
+
+@kernel
+def shaft_state(
+    maps: NDArray[np.float64], i: int, q: float, qd: float
+) -> tuple[float, float]:
+    """``Coupling.motor_state_floats`` for joint ``i``: ``maps[i] = (multiply, factor, offset)``."""
+    if maps[i, 0] != 0.0:
+        return maps[i, 1] * (q - maps[i, 2]), maps[i, 1] * qd
+    return (q - maps[i, 2]) / maps[i, 1], qd / maps[i, 1]
+
+
+@kernel
+def drives_tick3(drv: NDArray[np.float64], scratch: NDArray[np.float64]) -> bool:
+    """The three drives' current loops for one tick, into ``scratch``; False: stop before this tick."""
+    for i in range(3):
+        if not drive_current_tick(drv[i], scratch[i]):
+            return False
+    return True
+
+
+@kernel
+def held_torques3(scratch: NDArray[np.float64]) -> tuple[float, float, float]:
+    """The motor torques the plant step holds: summed over the step's one tick (from 0.0), divided by its 1 tick."""
+    return (
+        (0.0 + scratch[0, _TORQUE]) / 1,
+        (0.0 + scratch[1, _TORQUE]) / 1,
+        (0.0 + scratch[2, _TORQUE]) / 1,
+    )
+
+
+@kernel
+def state6(state: NDArray[np.float64]) -> tuple[float, float, float, float, float, float]:
+    """The plant state ``x`` at the head of ``state``."""
+    return (state[0], state[1], state[2], state[3], state[4], state[5])
+
+
+@kernel
+def commit3(
+    maps: NDArray[np.float64],
+    state: NDArray[np.float64],
+    drv: NDArray[np.float64],
+    scratch: NDArray[np.float64],
+    rec: NDArray[np.float64],
+    ran: int,
+    x_new: tuple[float, float, float, float, float, float],
+    u: tuple[float, float, float],
+    tau: tuple[float, float, float],
+    step_s: float,
+    tick_s: float,
+) -> None:
+    """The rest of a tick after a plant step that succeeded (``CoSimulation._tick`` step 3, one tick per step).
+
+    The shafts' angles at ``t + T`` and, as the speed each winding holds over the next tick, the predicted mean
+    speed over it (``k = 0`` ticks into the next plant step); then the tick is committed: the plant state, the
+    drives' rows, the record row.
+    """
+    elapsed = 0 * tick_s
+    ahead = elapsed + 0.5 * tick_s
+    for i in range(3):
+        theta, omega = shaft_state(maps, i, x_new[i], x_new[3 + i])
+        alpha = (omega - state[9 + i]) / step_s
+        state[6 + i] = theta
+        state[9 + i] = omega
+        state[12 + i] = alpha
+        scratch[i, _ANGLE] = theta + (omega + 0.5 * alpha * elapsed) * elapsed
+        scratch[i, _OMEGA] = omega + alpha * ahead
+    for j in range(6):
+        state[j] = x_new[j]
+    for i in range(3):
+        for j in range(drv.shape[1]):
+            drv[i, j] = scratch[i, j]
+        rec[ran, i] = x_new[i]
+        rec[ran, 3 + i] = x_new[3 + i]
+        rec[ran, 6 + i] = u[i]
+        rec[ran, 9 + i] = tau[i]
+
+
+# -- the loops, per plant (numba compiles a plant step into its caller: one loop per plant) ----------------------
+#
+# Parameters, the same for each: prm, cpl (tuples of float): the plant's and the coupling's kernel parameters
+# (plant.kernels.*_midpoint_step); maps (3, 3): each joint's (multiply, factor, offset) of Coupling's float maps;
+# state (15,), in and out: the plant state x (6), then the motor angles, speeds and accelerations of the last plant
+# step (CoSimulation._theta, _omega, _alpha); drv (3, QUIET_FIELDS), in and out: the drives' rows; scratch: work
+# space of drv's shape; rec (max_ticks, RECORD_WIDTH), out: a record row per tick run; max_ticks: the most ticks to
+# run; step_s, tick_s: the plant step and the tick in seconds (equal: one plant step per tick). Each returns the
+# number of ticks it ran.
+
+
+@kernel
+def rehab_quiet_ticks(
+    prm: tuple[float, ...],
+    cpl: tuple[float, ...],
+    maps: NDArray[np.float64],
+    state: NDArray[np.float64],
+    drv: NDArray[np.float64],
+    scratch: NDArray[np.float64],
+    rec: NDArray[np.float64],
+    max_ticks: int,
+    step_s: float,
+    tick_s: float,
+) -> int:
+    """Up to ``max_ticks`` quiet ticks of three drives on seed 003's platform (parameters above)."""
+    ran = 0
+    while ran < max_ticks and drives_tick3(drv, scratch):
+        u = held_torques3(scratch)
+        status, x_new, tau = rehab_midpoint_step(prm, cpl, state6(state), u, step_s)
+        if status != OK:
+            break
+        commit3(maps, state, drv, scratch, rec, ran, x_new, u, tau, step_s, tick_s)
+        ran += 1
+    return ran
+
+
+@kernel
+def delta_quiet_ticks(
+    prm: tuple[float, ...],
+    cpl: tuple[float, ...],
+    maps: NDArray[np.float64],
+    state: NDArray[np.float64],
+    drv: NDArray[np.float64],
+    scratch: NDArray[np.float64],
+    rec: NDArray[np.float64],
+    max_ticks: int,
+    step_s: float,
+    tick_s: float,
+) -> int:
+    """Up to ``max_ticks`` quiet ticks of three drives on seed 000's Delta (parameters above)."""
+    ran = 0
+    while ran < max_ticks and drives_tick3(drv, scratch):
+        u = held_torques3(scratch)
+        status, x_new, tau = delta_midpoint_step(prm, cpl, state6(state), u, step_s)
+        if status != OK:
+            break
+        commit3(maps, state, drv, scratch, rec, ran, x_new, u, tau, step_s, tick_s)
+        ran += 1
+    return ran

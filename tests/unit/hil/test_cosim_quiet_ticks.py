@@ -1,0 +1,253 @@
+"""Quiet ticks run in one compiled call (hil.cosim_kernels) give the same bits as ticking one by one.
+
+Three levels: one drive tick of the kernel against ``EposDrive``'s own tick (states drawn by hypothesis, the
+over-current trip and the I2t switch among them); a whole co-simulated scenario run both ways (every frame and
+every sample equal); and the bookkeeping (the layout, the hash that keeps numba's cache honest).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from canopen.profiles.p402 import BaseNode402
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import hil.cosim_kernels as ck
+import hil.scenario.run as scenario_run
+from canopen_dict import eds_path
+from epos import DriveConfig, EposDrive
+from epos.cia402.words import State402
+from epos.drive import QUIET_FIELDS, QUIET_LAYOUT
+from hil.host import epos2
+from hil.host.lockstep import LockstepNetwork
+from hil.scenario import load_scenario
+from hil.scheduler import Scheduler
+from plant._jit import JIT_ENABLED
+
+ROOT = Path(__file__).resolve().parents[3]
+KERNELS = (ck.drive_current_tick, getattr(ck.drive_current_tick, "py_func", ck.drive_current_tick))
+
+
+def test_the_kernel_columns_follow_the_drive_layout() -> None:
+    names = {
+        "_DEMAND": "demand_a", "_PEAK": "peak_a", "_CONT": "continuous_a", "_I2T_DECAY": "i2t_decay", "_KP": "kp",
+        "_KI_T": "ki_t", "_SUPPLY": "supply_v", "_KE": "k_e", "_EL_DECAY": "el_decay", "_EL_GAIN": "el_gain",
+        "_EL_MEAN_I": "el_mean_i", "_EL_MEAN_U": "el_mean_u", "_KT": "k_t", "_OVERCURRENT": "overcurrent_a",
+        "_AVG_COEF": "average_coefficient", "_CURRENT": "current_a", "_AVERAGE": "average_a",
+        "_INTEGRATOR": "integrator_v", "_PI_SAT": "pi_saturated", "_PS_SAT": "ps_saturated",
+        "_MEAN_SQUARE": "mean_square_a2", "_I2T_ACTIVE": "i2t_active", "_OMEGA": "omega_rad_s",
+        "_ANGLE": "angle_rad", "_SAMPLE": "sample_a", "_CLAMPED": "clamped_demand_a", "_LIMIT": "limit_a",
+        "_TORQUE": "torque_nm",
+    }  # fmt: skip
+    for constant, name in names.items():
+        assert QUIET_LAYOUT[getattr(ck, constant)] == name, constant
+    assert QUIET_FIELDS == len(QUIET_LAYOUT) == 29
+
+
+def test_the_recorded_hash_of_the_plant_kernels_is_current() -> None:
+    # numba caches hil/cosim_kernels.py's functions by that file alone; they have plant/kernels.py compiled in.
+    digest = hashlib.sha256((ROOT / "plant" / "kernels.py").read_bytes()).hexdigest()
+    assert ck.PLANT_KERNELS_SHA256 == digest, (
+        "plant/kernels.py changed: set hil.cosim_kernels.PLANT_KERNELS_SHA256 to its new sha256 "
+        f"({digest}), which also makes numba recompile the quiet-tick kernels"
+    )
+
+
+# -- one drive tick -----------------------------------------------------------------------------------------------
+
+
+def _enabled_drive(config: DriveConfig) -> EposDrive:
+    drive = EposDrive(1, config)
+    drive.attach_shaft(0.25, 0.0)
+    network = LockstepNetwork(Scheduler([drive]))
+    node = BaseNode402(1, eds_path())
+    network.add_node(node)
+    network.run_for(100)
+    node.sdo[0x60F6][1].raw = 644
+    node.sdo[0x60F6][2].raw = 2236
+    node.sdo[0x6410][1].raw = 2000  # continuous current limit, mA
+    node.sdo[0x6410][2].raw = 4000  # output (peak) current limit, mA
+    node.sdo[0x6410][5].raw = 1  # thermal time constant of the winding, 0.1 s
+    epos2.set_operation_mode(node, epos2.MaxonMode.CURRENT)
+    epos2.enable(node)
+    network.run_until(network.now_us - network.now_us % 1000 + 1000 + 100)  # just past a whole millisecond
+    network.disconnect()
+    return drive
+
+
+class _Drive:
+    """One enabled drive, reused from example to example (a fresh one only after a tick that faulted it)."""
+
+    def __init__(self) -> None:
+        self.drive = _enabled_drive(DriveConfig(overcurrent_a=9.0))
+
+    def next_quiet_tick(self) -> tuple[EposDrive, int]:
+        drive = self.drive
+        if drive.state_machine.state is not State402.OPERATION_ENABLED:
+            drive = self.drive = _enabled_drive(DriveConfig(overcurrent_a=9.0))
+        now = drive.next_deadline_us()
+        assert now is not None
+        if now % 1000 == 0:  # the 1 kHz tick is never quiet: run it the drive's own way
+            drive.advance_to_port(now)
+            drive.finish_tick()
+            now += 100
+        return drive, now
+
+
+@pytest.fixture(scope="module")
+def reused() -> _Drive:
+    return _Drive()
+
+
+@pytest.mark.parametrize("fn", KERNELS, ids=["compiled", "python"])
+@settings(max_examples=150, deadline=None)
+@given(
+    demand_ma=st.integers(-12_000, 12_000),
+    current_a=st.floats(-9.5, 9.5),
+    average_a=st.floats(-9.5, 9.5),
+    omega=st.floats(-400.0, 400.0),
+    mean_square=st.floats(0.0, 8.0),
+    active=st.booleans(),
+    integrator=st.floats(-30.0, 30.0),
+)
+def test_one_quiet_tick_equals_the_drives_own(
+    fn, reused: _Drive, demand_ma: int, current_a: float, average_a: float, omega: float, mean_square: float,
+    active: bool, integrator: float,
+) -> None:  # type: ignore[no-untyped-def]  # fmt: skip
+    drive, now = reused.next_quiet_tick()
+    drive.store.write_checked(drive.store.entry(0x2030, 0), demand_ma)  # current mode setting value, mA
+    drive._refresh_tick_parameters(drive.store.revision)
+    drive.motor.current_a = current_a
+    drive.current_averager.current_a = average_a
+    drive.current_controller.integrator_v = integrator
+    # A mean square at or above (2 A)^2 with the limit off switches it on at this tick (and below it, on, off):
+    # both the stop and the run are drawn.
+    drive.i2t.mean_square_a2 = mean_square
+    drive.i2t.active = active
+    drive.set_shaft_state(1.0, omega)
+    row = np.zeros(QUIET_FIELDS)
+    assert drive.begin_quiet_ticks(now, 1, row) == 1
+    out = np.zeros_like(row)
+    ran = fn(row, out)
+    frames = drive.advance_to_port(now) + drive.finish_tick()  # the drive's own tick
+    tripped = abs(drive.motor.current_a) > 9.0
+    switched = drive.i2t.active != active
+    if not ran:
+        assert tripped or switched  # it stopped before a tick that trips the protection or switches the limit
+        return
+    assert not (tripped or switched) and frames == []
+    expected = (
+        drive.motor.current_a, drive.current_averager.current_a, drive.current_controller.integrator_v,
+        float(drive.current_controller.saturated), float(drive.power_stage.saturated), drive.i2t.mean_square_a2,
+        float(drive.i2t.active), drive.current_sample_a, drive.current_demand_a, drive.motor_torque_nm,
+    )  # fmt: skip
+    got = tuple(out[[ck._CURRENT, ck._AVERAGE, ck._INTEGRATOR, ck._PI_SAT, ck._PS_SAT, ck._MEAN_SQUARE,
+                     ck._I2T_ACTIVE, ck._SAMPLE, ck._CLAMPED, ck._TORQUE]].tolist())  # fmt: skip
+    assert got == expected  # bit for bit
+
+
+def test_a_tick_that_trips_the_over_current_protection_is_left_to_the_drive() -> None:
+    drive = _enabled_drive(DriveConfig(overcurrent_a=9.0))
+    drive.store.write_checked(drive.store.entry(0x2030, 0), 8_000)
+    drive._refresh_tick_parameters(drive.store.revision)
+    drive.motor.current_a = 8.99
+    drive.current_controller.integrator_v = 24.0  # the full supply: the winding current rises past 9 A
+    row = np.zeros(QUIET_FIELDS)
+    assert drive.begin_quiet_ticks(drive.next_deadline_us(), 1, row) == 1
+    for fn in KERNELS:
+        assert not fn(row, np.zeros_like(row))
+    frames = drive.advance_to_port(drive.next_deadline_us()) + drive.finish_tick()
+    assert any(f.can_id == 0x81 for f in frames)  # the drive's own tick reports it (EMCY)
+
+
+def test_a_drive_with_something_to_do_is_not_quiet() -> None:
+    row = np.zeros(QUIET_FIELDS)
+    drive = _enabled_drive(DriveConfig(overcurrent_a=9.0))
+    now = drive.next_deadline_us()
+    assert drive.begin_quiet_ticks(now, 50, row) == (1000 - now % 1000) // 100  # never past the whole millisecond
+    assert drive.begin_quiet_ticks(now - now % 1000 + 1000, 5, row) == 0  # the 1 kHz tick itself
+    assert drive.begin_quiet_ticks(now + 100, 5, row) == 0  # not the drive's next tick
+    drive.receive(_sync())
+    assert drive.begin_quiet_ticks(now, 5, row) == 0  # a frame waits
+    free = EposDrive(2)  # a free shaft: the co-simulation's path does not apply
+    assert free.begin_quiet_ticks(0, 5, row) == 0
+
+
+def _sync():  # type: ignore[no-untyped-def]
+    from epos.frames import CanFrame
+
+    return CanFrame(0x080, b"", timestamp_us=0)
+
+
+# -- a whole run --------------------------------------------------------------------------------------------------
+
+
+def _run(monkeypatch: pytest.MonkeyPatch, name: str, quiet: bool | str, seconds: float) -> tuple:
+    build = scenario_run.build_machine
+    counted = {"ticks": 0}
+
+    def patched(*args, **kwargs):  # type: ignore[no-untyped-def]
+        machine = build(*args, **kwargs)
+        cosim = machine.cosim
+        cosim.quiet_ticks = bool(quiet)
+        if quiet == "python":
+            plan = cosim._make_quiet_plan()
+            assert plan
+            cosim._quiet_plan = (plan[0].py_func, *plan[1:])
+        inner = cosim.run_quiet_ticks
+
+        def counting(now_us: int, max_ticks: int) -> int:
+            ran = inner(now_us, max_ticks)
+            counted["ticks"] += ran
+            return ran
+
+        cosim.run_quiet_ticks = counting  # type: ignore[method-assign]
+        return machine
+
+    monkeypatch.setattr(scenario_run, "build_machine", patched)
+    # A 2 ms cycle leaves the bus idle for about 1.3 ms of each (at 1 ms it is busy 0.9 ms of 1, and a tick that
+    # delivers a frame is never quiet): most ticks can run compiled.
+    result = scenario_run.run_lockstep(load_scenario(name, ["host.period_us=2000"]), duration_s=seconds)
+    monkeypatch.setattr(scenario_run, "build_machine", build)
+    assert result.error is None, result.error
+    return result, counted["ticks"]
+
+
+@pytest.mark.parametrize("name", ["rehab3", "delta", "rehab3-impedance"])
+def test_a_scenario_run_with_quiet_ticks_gives_the_same_frames_and_samples(monkeypatch: pytest.MonkeyPatch, name: str) -> None:
+    seconds = 0.15
+    plain, none = _run(monkeypatch, name, False, seconds)
+    fast, quiet_ticks = _run(monkeypatch, name, True, seconds)
+    assert none == 0
+    if name == "rehab3-impedance":
+        assert quiet_ticks == 0  # the patient's force is an external force: the compiled path does not apply
+    else:
+        assert quiet_ticks > 0.3 * seconds * 1e4  # the ticks between frames ran compiled
+    assert fast.frames == plain.frames
+    for key in ("t_s", "q_true", "qd_true", "drive_current_a", "drive_voltage_v"):
+        np.testing.assert_array_equal(getattr(fast, key), getattr(plain, key), err_msg=key)
+    np.testing.assert_array_equal(fast.record.q, plain.record.q)
+
+
+def test_the_quiet_loops_python_source_gives_the_same_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    # The pure-Python fallback (EPOS_HIL_NO_JIT) of the compiled loop, forced on: the same bits again.
+    seconds = 0.06
+    plain, _ = _run(monkeypatch, "rehab3", False, seconds)
+    python, quiet_ticks = _run(monkeypatch, "rehab3", "python", seconds)
+    assert quiet_ticks > 0
+    assert python.frames == plain.frames
+    np.testing.assert_array_equal(python.q_true, plain.q_true)
+
+
+def test_quiet_ticks_are_on_by_default_only_where_the_kernels_compile() -> None:
+    from hil.scenario.build import build_machine
+
+    cosim = build_machine(load_scenario("rehab3")).cosim
+    assert cosim.quiet_ticks is None
+    assert bool(cosim._make_quiet_plan()) is JIT_ENABLED
+    cosim.quiet_ticks = True
+    assert cosim.run_quiet_ticks(cosim.now_us, 5) == 0  # held (clamped), the drives not even booted
