@@ -1,4 +1,4 @@
-"""The seeds' control laws for the host: pure numpy on the host's own copy of the robot model.
+"""The seeds' control laws for the host, on the host's own copy of the robot model.
 
 No canopen, no clock: each law is a small class with explicit state and a fixed period, fed one sample at a
 time by the cyclic loop (:mod:`hil.host.controller`) or by an offline simulation (``hil.reproduce``)::
@@ -26,6 +26,12 @@ The laws (docs/control-laws.md gives the equations and the seeds' gains):
   Table 1 and eq. 3.23), and without controller (:class:`LeftInverseOpenLoop`, simulation 02). Their
   building blocks :class:`PdFilteredDerivative` and :class:`VsMrac` also run batched over leading axes
   (shape ``(runs, 3)``), which the vectorised offline reproduction uses.
+
+The laws are numpy, except where a cyclic host pays for it every millisecond: the task-space laws evaluate a
+model without task-space dynamics of its own (``hil.cosim.CoupledPlant``, the rotors on the joints) on Python
+floats, from one evaluation of the plant's terms and its ``jacobian_dot`` (``fast=True``, the default; equal
+to the numpy evaluation through :func:`task_space_terms` to rounding, ``fast=False`` gives the latter), and
+:class:`PdComputedTorque` forms its ``u`` on floats (the same bits).
 """
 
 from __future__ import annotations
@@ -39,7 +45,7 @@ from typing import Any, Literal, NamedTuple, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from plant.base import Plant
+from plant.base import Plant, SingularityError
 from plant.rrr_arm import VoltageMotor
 
 from .trajectories import Reference, Space
@@ -234,6 +240,19 @@ class JointFriction:
         qdv = np.asarray(qd, dtype=float)
         return np.asarray(self.viscous) * qdv + np.asarray(self.coulomb) * np.sign(qdv)
 
+    def torque_floats(self, qd: Sequence[float]) -> list[float]:
+        """:meth:`torque` on Python floats, bit for bit."""
+        return [v * x + c * _sign_float(x) for v, c, x in zip(self.viscous, self.coulomb, qd)]
+
+
+def _sign_float(x: float) -> float:
+    """``numpy.sign`` of one float: -1.0, 0.0 (for either zero) or 1.0, NaN for NaN."""
+    if x > 0.0:
+        return 1.0
+    if x < 0.0:
+        return -1.0
+    return x if x != x else 0.0
+
 
 def _friction(friction: JointFriction | None, n: int) -> JointFriction | None:
     if friction is not None and len(friction.viscous) != n:
@@ -350,24 +369,186 @@ def amplitude_for_force(m_yy_kg: float, force_n: float, omega_rad_s: float, kp: 
     return force_n / force_bound(m_yy_kg, 1.0, omega_rad_s, kp, kv)
 
 
+# The task-space laws on Python floats. On 3 x 3 matrices and 3-vectors numpy's overhead per call (about 1 us)
+# costs several times the arithmetic, and the generic path of task_space_terms asks the model for M, c, g, J
+# and X one by one (the platform evaluates its pose, or its whole dynamics, for each). The float path asks the
+# model once for the terms it offers together, and rearranges the law so that no task-space matrix is formed:
+#
+#     F = M_bar u + c_bar + g_bar = J^-T (M J^-1 (u - Jd qd) + c + g),    tau = J^T F = M J^-1 (u - Jd qd) + c + g
+#
+# the same equations; the results differ from the numpy path's by rounding (tests/unit/host hold them to
+# 1e-12 of the efforts' scale).
+
+
+def _inverse3(m: Sequence[Sequence[float]]) -> tuple[tuple[float, float, float], ...]:
+    """Inverse of a 3 x 3 matrix (rows of floats) by its cofactors.
+
+    Raises
+    ------
+    SingularityError
+        If the determinant is zero or not finite.
+    """
+    (a, b, c), (d, e, f), (g, h, i) = m
+    c0, c1, c2 = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * c0 + b * c1 + c * c2
+    if not (det != 0.0 and math.isfinite(det)):
+        raise SingularityError(f"the Jacobian is singular (det = {det!r})")
+    r = 1.0 / det
+    return (
+        (c0 * r, (c * h - b * i) * r, (b * f - c * e) * r),
+        (c1 * r, (a * i - c * g) * r, (c * d - a * f) * r),
+        (c2 * r, (b * g - a * h) * r, (a * e - b * d) * r),
+    )
+
+
+class _TaskTermsFloats:
+    """``M``, ``c + g``, ``J``, ``X`` and ``Jd qd`` of a joint-space host model, as Python floats.
+
+    From one evaluation of the rigid-body plant where it offers its terms together (``dynamics_terms`` with
+    ``jacobian`` and ``platform_m``, as ``plant.rehab_platform.RehabPlatform`` does), plus ``jacobian_dot``;
+    otherwise from the model's own ``mass_matrix``, ``coriolis``, ``gravity``, ``jacobian`` and
+    ``forward_kinematics``, the calls of :func:`task_space_terms`. A model that carries the rotors
+    (``hil.cosim.CoupledPlant``, recognised by ``base_plant`` and ``reflected_inertia``) is the equation it
+    documents, ``(M + J_r) qdd + c + g + D qd = tau``: its base plant's terms with ``J_r`` added to ``M``
+    (``c`` and ``g`` are the base plant's; ``D`` is not in ``c``, as :func:`task_space_terms` has it).
+    """
+
+    def __init__(self, model: Plant) -> None:
+        self.model = model
+        base = getattr(model, "base_plant", None)
+        reflected = getattr(model, "reflected_inertia", None)
+        self._reflected: list[list[float]] | None = None
+        target: Any = model
+        if base is not None and reflected is not None:
+            self._reflected = np.asarray(reflected, dtype=float).tolist()
+            target = base
+        # On the class, as task_space_terms looks: a wrapper that forwards unknown attributes to a plant must
+        # not answer with that plant's terms.
+        self._together: Any = target.dynamics_terms if callable(getattr(type(target), "dynamics_terms", None)) else None
+
+    def terms(self, q: Array, qd: Array) -> tuple[list[list[float]], list[float], list[list[float]], list[float]]:
+        """``(M, c + g, J, X)``: rows of ``M`` and ``J``, the vectors ``c + g`` and ``X``."""
+        together = self._together
+        if together is not None:
+            t = together(q, qd)
+            jac = getattr(t, "jacobian", None)
+            pose = getattr(t, "platform_m", None)
+            if jac is not None and pose is not None:
+                mass = np.asarray(t[0], dtype=float).tolist()
+                bias = [c + g for c, g in zip(np.asarray(t[1], dtype=float).tolist(), np.asarray(t[2], dtype=float).tolist())]
+                if self._reflected is not None:
+                    mass = [[m + r for m, r in zip(row, extra)] for row, extra in zip(mass, self._reflected)]
+                return mass, bias, np.asarray(jac, dtype=float).tolist(), np.asarray(pose, dtype=float).tolist()
+            self._together = None  # the terms come without J and X: ask for each, as task_space_terms does
+        model = self.model
+        mass = np.asarray(model.mass_matrix(q), dtype=float).tolist()
+        coriolis = np.asarray(model.coriolis(q, qd), dtype=float).tolist()
+        gravity = np.asarray(model.gravity(q), dtype=float).tolist()
+        jac = np.asarray(model.jacobian(q), dtype=float).tolist()
+        pose = np.asarray(model.forward_kinematics(q), dtype=float).tolist()
+        return mass, [c + g for c, g in zip(coriolis, gravity)], jac, pose
+
+    def jd_qd(self, q: Array, qd: Array, qd_floats: Sequence[float]) -> list[float]:
+        """``Jd(q, qd) qd``."""
+        jd = np.asarray(self.model.jacobian_dot(q, qd), dtype=float).tolist()
+        v0, v1, v2 = qd_floats
+        return [r0 * v0 + r1 * v1 + r2 * v2 for r0, r1, r2 in jd]
+
+
+def _floats(values: Any) -> list[float]:
+    return values.tolist() if type(values) is np.ndarray and values.dtype == np.float64 else np.asarray(values, dtype=float).tolist()
+
+
 class _TaskSpaceLaw:
     space: Space = "task"
     output: Output = "torque"
 
-    def __init__(self, model: Plant, kp: ArrayLike, kv: ArrayLike, *, period_s: float, friction: JointFriction | None) -> None:
+    def __init__(
+        self, model: Plant, kp: ArrayLike, kv: ArrayLike, *, period_s: float, friction: JointFriction | None, fast: bool
+    ) -> None:
         self.model = model
         self.n_joints = int(model.n_joints)
         self.period_s = _check_period(period_s)
         self.kp = _gain_vector(kp, self.n_joints, "kp")
         self.kv = _gain_vector(kv, self.n_joints, "kv")
         self.friction = _friction(friction, self.n_joints)
-        self.last: TaskSample | None = None
+        self._last: TaskSample | None = None
+        self._last_floats: tuple[list[float], ...] | None = None
+        # The float path serves the generic branch of task_space_terms (a model without task_space_dynamics of
+        # its own, such as hil.cosim.CoupledPlant); a model's own task-space dynamics are used as they are.
+        own = callable(getattr(type(model), "task_space_dynamics", None))
+        self._floats = _TaskTermsFloats(model) if fast and self.n_joints == 3 and not own else None
+
+    @property
+    def fast(self) -> bool:
+        """Whether :meth:`update` runs on Python floats (see the module's notes on the float path)."""
+        return self._floats is not None
+
+    @property
+    def last(self) -> TaskSample | None:
+        """``X``, ``X_dot``, ``E`` and ``F`` of the last update; None before the first and after :meth:`reset`."""
+        if self._last is None and self._last_floats is not None:
+            self._last = TaskSample(*(np.array(v) for v in self._last_floats))
+        return self._last
+
+    @last.setter
+    def last(self, sample: TaskSample | None) -> None:
+        self._last = sample
+        self._last_floats = None
 
     def _torque(self, terms: TaskTerms, force: Array, qd: Array) -> Array:
         tau = terms.jacobian.T @ force
         if self.friction is not None:
             tau = tau + self.friction.torque(qd)
         return tau
+
+    def _update_floats(
+        self, q: Array, qd: Array, reference: Reference, integral: list[float] | None
+    ) -> tuple[Array, list[float]] | None:
+        """The float path of :meth:`update`: ``tau`` and the error ``E``; keeps ``X``, ``X_dot``, ``E``, ``F``.
+
+        None (nothing evaluated) for inputs that are not 3-vectors: the numpy path broadcasts or refuses them.
+        """
+        floats = self._floats
+        assert floats is not None
+        qv = q if type(q) is np.ndarray and q.dtype == np.float64 else np.asarray(q, dtype=float)
+        qdv = qd if type(qd) is np.ndarray and qd.dtype == np.float64 else np.asarray(qd, dtype=float)
+        rp, rv, ra = _floats(reference.position), _floats(reference.velocity), _floats(reference.acceleration)
+        if not (qv.shape == qdv.shape == (3,) and isinstance(rp, list) and isinstance(rv, list) and isinstance(ra, list)
+                and len(rp) == len(rv) == len(ra) == 3):  # fmt: skip
+            return None
+        mass, bias, jac, x = floats.terms(qv, qdv)
+        qdl = qdv.tolist()
+        a0, a1, a2 = floats.jd_qd(qv, qdv, qdl)
+        v0, v1, v2 = qdl
+        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = jac
+        xd = [j00 * v0 + j01 * v1 + j02 * v2, j10 * v0 + j11 * v1 + j12 * v2, j20 * v0 + j21 * v1 + j22 * v2]
+        error = [rp[0] - x[0], rp[1] - x[1], rp[2] - x[2]]
+        # u = X_d_ddot + Kv (X_d_dot - X_dot) + Kp E (+ Ki S), per axis in the numpy expression's order
+        kp0, kp1, kp2 = self.kp.tolist()
+        kv0, kv1, kv2 = self.kv.tolist()
+        u0 = ra[0] + kv0 * (rv[0] - xd[0]) + kp0 * error[0]
+        u1 = ra[1] + kv1 * (rv[1] - xd[1]) + kp1 * error[1]
+        u2 = ra[2] + kv2 * (rv[2] - xd[2]) + kp2 * error[2]
+        if integral is not None:
+            ki0, ki1, ki2 = self.ki.tolist()  # type: ignore[attr-defined]
+            u0, u1, u2 = u0 + ki0 * integral[0], u1 + ki1 * integral[1], u2 + ki2 * integral[2]
+        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = _inverse3(jac)
+        r0, r1, r2 = u0 - a0, u1 - a1, u2 - a2
+        w0 = i00 * r0 + i01 * r1 + i02 * r2  # J^-1 (u - Jd qd)
+        w1 = i10 * r0 + i11 * r1 + i12 * r2
+        w2 = i20 * r0 + i21 * r1 + i22 * r2
+        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = mass
+        t0 = m00 * w0 + m01 * w1 + m02 * w2 + bias[0]  # = J^T F
+        t1 = m10 * w0 + m11 * w1 + m12 * w2 + bias[1]
+        t2 = m20 * w0 + m21 * w1 + m22 * w2 + bias[2]
+        force = [i00 * t0 + i10 * t1 + i20 * t2, i01 * t0 + i11 * t1 + i21 * t2, i02 * t0 + i12 * t1 + i22 * t2]
+        tau = [t0, t1, t2]
+        if self.friction is not None:
+            tau = [t + f for t, f in zip(tau, self.friction.torque_floats(qdl))]
+        self._last = None
+        self._last_floats = (x, xd, error, force)
+        return np.array(tau), error
 
 
 class ComputedTorqueIntegral(_TaskSpaceLaw):
@@ -403,8 +584,9 @@ class ComputedTorqueIntegral(_TaskSpaceLaw):
         *,
         period_s: float = 1e-3,
         friction: JointFriction | None = None,
+        fast: bool = True,
     ) -> None:
-        super().__init__(model, gains.kp, gains.kv, period_s=period_s, friction=friction)
+        super().__init__(model, gains.kp, gains.kv, period_s=period_s, friction=friction, fast=fast)
         self.gains = gains
         self.ki = _gain_vector(gains.ki, self.n_joints, "ki")
         self.integral = np.zeros(self.n_joints)
@@ -416,6 +598,14 @@ class ComputedTorqueIntegral(_TaskSpaceLaw):
 
     def update(self, t_s: float, q: Array, qd: Array, reference: Reference) -> Array:
         """Joint efforts (N m, N m, N for the platform) for the measured ``q``, ``qd``; advances the integral."""
+        if self._floats is not None:
+            integral = np.asarray(self.integral, dtype=float).tolist()
+            done = self._update_floats(q, qd, reference, integral) if len(integral) == 3 else None
+            if done is not None:
+                tau, error = done
+                dt = self.period_s
+                self.integral = np.array([s + e * dt for s, e in zip(integral, error)])
+                return tau
         qdv = np.asarray(qd, dtype=float)
         terms = task_space_terms(self.model, q, qdv)
         x = terms.position
@@ -462,8 +652,9 @@ class ImpedanceControl(_TaskSpaceLaw):
         *,
         period_s: float = 1e-3,
         friction: JointFriction | None = None,
+        fast: bool = True,
     ) -> None:
-        super().__init__(model, gains.kp, gains.kv, period_s=period_s, friction=friction)
+        super().__init__(model, gains.kp, gains.kv, period_s=period_s, friction=friction, fast=fast)
         self.gains = gains
 
     def reset(self) -> None:
@@ -477,6 +668,10 @@ class ImpedanceControl(_TaskSpaceLaw):
 
     def update(self, t_s: float, q: Array, qd: Array, reference: Reference) -> Array:
         """Joint efforts ``J^T F_ref`` for the measured ``q``, ``qd``."""
+        if self._floats is not None:
+            done = self._update_floats(q, qd, reference, None)
+            if done is not None:
+                return done[0]
         qdv = np.asarray(qd, dtype=float)
         terms = task_space_terms(self.model, q, qdv)
         x = terms.position
@@ -561,9 +756,22 @@ class PdComputedTorque:
     def update(self, t_s: float, q: Array, qd: Array, reference: Reference) -> Array:
         """``Gamma`` (N m) for the measured ``q``, ``qd`` and the joint reference."""
         qv, qdv = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
-        tau = pd_computed_torque(
-            self.model, qv, qdv, reference.position, reference.velocity, reference.acceleration, self.kp, self.kd
-        )
+        n = self.n_joints
+        pr, vr, ar = _floats(reference.position), _floats(reference.velocity), _floats(reference.acceleration)
+        if qv.shape == qdv.shape == (n,) and all(isinstance(v, list) and len(v) == n for v in (pr, vr, ar)):
+            # pd_computed_torque's u on Python floats, element by element in its order (the same bits): on n = 3
+            # numpy's overhead per operation costs several times the arithmetic.
+            kp = [self.kp] * n if isinstance(self.kp, float) else np.asarray(self.kp, dtype=float).tolist()
+            kd = [self.kd] * n if isinstance(self.kd, float) else np.asarray(self.kd, dtype=float).tolist()
+            u = [
+                a + gd * (vd - v) + gp * (pd - p)
+                for a, gd, vd, v, gp, pd, p in zip(ar, kd, vr, qdv.tolist(), kp, pr, qv.tolist())
+            ]
+            tau = self.model.inverse_dynamics(qv, qdv, np.array(u))
+        else:
+            tau = pd_computed_torque(
+                self.model, qv, qdv, reference.position, reference.velocity, reference.acceleration, self.kp, self.kd
+            )
         if self.friction is not None:
             tau = tau + self.friction.torque(qdv)
         return np.asarray(tau, dtype=float)

@@ -30,6 +30,13 @@ would against real drives. Per SYNC period ``T`` (cycle ``k`` at ``t_k = k T`` f
 Every cycle is recorded (:class:`ControllerRecord`: time, counts, joint state, reference, law output,
 efforts, currents, statuswords, missing PDOs, overruns) in numpy arrays.
 
+What it costs: the loop reads the TxPDO values from canopen's maps and writes the set values into them with
+:class:`hil.host.epos2.PdoValues` (the maps' data, decoded and encoded as ``.raw`` does, without its search
+and logging), and does the conversion chain of steps 2, 4 and 5 on Python numbers, element by element as the
+numpy functions below do it (the same bits; numpy's overhead per call on three joints costs several times
+the arithmetic). canopen's own work stays what it is on a real bus: SYNC, ``PdoMap.on_message`` for every
+TxPDO, ``PdoMap.transmit`` for every RxPDO.
+
 The real-bus path is deliberately simple: the host produces the SYNC itself from a sleeping loop, so the
 period jitters with the operating system's scheduling (docs/host.md: for a steady period, let a separate
 SYNC producer pace the bus). Do not start canopen's own periodic services in lockstep: they run on
@@ -62,6 +69,7 @@ from .epos2 import (
     Epos2Error,
     MaxonMode,
     PdoLayout,
+    PdoValues,
     apply_pdo_layout,
     decode_state,
     disable,
@@ -279,6 +287,64 @@ class ControllerRecord:
         return int(self.t_s.shape[0])
 
 
+class _Rows:
+    """A run's record, filled from :meth:`CyclicController._cycle`'s tuples a block of cycles at a time.
+
+    Converting each cycle's lists into array rows one by one costs more than the cycle's arithmetic; a block of
+    :data:`_ROWS_PER_BLOCK` cycles is converted at once, into the record allocated for the whole run (so the
+    memory held stays that of the record). The values are those :meth:`ControllerRecord.put` would store.
+    """
+
+    def __init__(self, n_cycles: int, n_joints: int, n_reference: int) -> None:
+        self._record = ControllerRecord.empty(n_cycles, n_joints, n_reference)
+        self._n, self._r = n_joints, n_reference
+        self._done = 0
+        self._pending: list[tuple[Any, ...]] = []
+
+    def append(self, cycle: tuple[Any, ...]) -> None:
+        (k, t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, q, qd, reference, out, tau,
+         tau_m, current_a, setpoint, clipped, missing, overrun) = cycle  # fmt: skip
+        # Copies of what the law and the trajectory own (a law may reuse its output array); q and qd are ours.
+        self._pending.append((
+            t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, q, qd,
+            np.asarray(reference.position, dtype=float).tolist(), np.asarray(reference.velocity, dtype=float).tolist(),
+            np.asarray(reference.acceleration, dtype=float).tolist(), out.tolist(),
+            np.asarray(tau, dtype=float).tolist(), tau_m, current_a, setpoint, clipped, missing, overrun,
+        ))  # fmt: skip
+        if len(self._pending) >= _ROWS_PER_BLOCK:
+            self._flush()
+
+    def _flush(self) -> None:
+        pending = self._pending
+        if not pending:
+            return
+        count = len(pending)
+        rows = slice(self._done, self._done + count)
+        columns = list(zip(*pending))
+        n, r, rec = self._n, self._r, self._record
+        for name, column, m in (
+            ("t_s", 0, 0), ("bus_time_s", 1, 0), ("statusword", 2, n), ("position_qc", 3, n), ("velocity_rpm", 4, n),
+            ("current_actual_ma", 5, n), ("q", 6, n), ("qd", 7, n), ("reference_position", 8, r),
+            ("reference_velocity", 9, r), ("reference_acceleration", 10, r), ("law_output", 11, n), ("tau", 12, n),
+            ("motor_torque_nm", 13, n), ("current_demand_a", 14, n), ("current_setpoint_ma", 15, n),
+            ("clipped", 16, n), ("missing_pdos", 17, 0), ("overrun", 18, 0),
+        ):  # fmt: skip
+            target = getattr(rec, name)
+            values = np.array(columns[column], dtype=target.dtype)
+            target[rows] = values if m == 0 else values.reshape(count, m)
+        self._done += count
+        self._pending = []
+
+    def record(self) -> ControllerRecord:
+        """The cycles so far (a view of the first rows of the run's record)."""
+        self._flush()
+        return self._record if self._done == len(self._record) else self._record.truncated(self._done)
+
+
+#: Cycles :class:`_Rows` converts to array rows at once.
+_ROWS_PER_BLOCK = 256
+
+
 # -- pacing -------------------------------------------------------------------------------------------------
 
 
@@ -353,6 +419,67 @@ def _sdo_read(node: canopen.RemoteNode, index: int, sub: int, what: str) -> int:
         return int(var.raw)
     except (SdoAbortedError, SdoCommunicationError, KeyError) as exc:
         raise Epos2Error(f"node {node.id}: cannot read 0x{index:04X}:{sub:02X} ({what}): {exc}", node_id=node.id) from exc
+
+
+def _sign(x: float) -> float:
+    """``numpy.sign`` of one float: -1.0, 0.0 (for either zero) or 1.0, NaN for NaN."""
+    if x > 0.0:
+        return 1.0
+    if x < 0.0:
+        return -1.0
+    return x if x != x else 0.0
+
+
+class _DrivePdos:
+    """One drive's canopen PDO maps as the loop uses them, through :class:`hil.host.epos2.PdoValues`.
+
+    :meth:`read` gives the statusword, position, velocity and current actual values of the last TxPDOs
+    received (0 for an object the layout does not map), decoding each frame once; :meth:`send` writes the
+    controlword 0x000F and a current set value into the RxPDO maps and transmits them with canopen's
+    ``PdoMap.transmit``, in PDO number order.
+    """
+
+    def __init__(
+        self,
+        node: canopen.RemoteNode,
+        tx_numbers: Sequence[int],
+        rx_numbers: Sequence[int],
+        tx_of: tuple[int | None, int | None, int | None, int | None],
+        rx_control: int | None,
+        rx_current: int,
+    ) -> None:
+        objects = (ODIndex.STATUSWORD, ODIndex.POSITION_ACTUAL_VALUE, ODIndex.VELOCITY_ACTUAL_VALUE,
+                   ODIndex.CURRENT_ACTUAL_VALUE)  # fmt: skip
+        # Per TxPDO: its values and the objects the loop takes from it; then where each of the four lands.
+        self._reads: list[tuple[PdoValues, tuple[int, ...]]] = []
+        order: list[tuple[int, int] | None] = []
+        for number in tx_numbers:
+            wanted = tuple(index for index, of in zip(objects, tx_of) if of == number)
+            self._reads.append((PdoValues(node.tpdo[number]), wanted))
+        for index, of in zip(objects, tx_of):
+            if of is None:
+                order.append(None)
+            else:
+                which = list(tx_numbers).index(of)
+                order.append((which, self._reads[which][1].index(index)))
+        self._order = order
+        rx = {number: PdoValues(node.rpdo[number]) for number in rx_numbers}
+        self._control = rx[rx_control] if rx_control is not None else None
+        self._current = rx[rx_current]
+        self._rx_maps = [node.rpdo[number] for number in rx_numbers]
+
+    def read(self) -> list[int]:
+        """``[statusword, position_qc, velocity_rpm, current_ma]`` of the last TxPDOs received."""
+        frames = [values.read(*wanted) for values, wanted in self._reads]
+        return [0 if where is None else frames[where[0]][where[1]] for where in self._order]
+
+    def send(self, current_ma: int) -> None:
+        """Controlword 0x000F and ``current_ma`` into the RxPDOs, then transmit them."""
+        if self._control is not None:
+            self._control.write(ODIndex.CONTROLWORD, CONTROLWORD_ENABLE)
+        self._current.write(ODIndex.CURRENT_MODE_SETTING_VALUE, current_ma)
+        for pdo_map in self._rx_maps:
+            pdo_map.transmit()
 
 
 class CyclicController:
@@ -482,9 +609,9 @@ class CyclicController:
         self.rest_speed = _per_node(rest_speed, n, "rest_speed")
         model = getattr(law, "model", None)
         self._gravity = getattr(model, "gravity", None) if self.rest_speed is not None else None
-        self._positions: list[tuple[float, IntArray]] = []
-        #: The motor speeds (rpm) the last cycle measured (0x606C or the position differences).
-        self.motor_speed_rpm = np.zeros(n)
+        self._positions: list[tuple[float, list[int]]] = []
+        self._speed_rpm = [0.0] * n  # motor_speed_rpm
+        self._transmissions = coupling.transmissions
         self.home_qc = np.zeros(n, dtype=np.int64)
         self.home_angle_rad = np.zeros(n)
         # Where the layout puts what the loop reads and writes.
@@ -515,8 +642,16 @@ class CyclicController:
         ]  # fmt: skip
         if not self._tx_sync_numbers:
             raise ValueError(f"layout {layout.name!r} has no synchronous TxPDO for the loop to wait for")
-        self._received = np.zeros((n, max(self._tx_numbers) + 1), dtype=np.int64)
+        # Reception counters, one per drive and TxPDO number (flat: drive j, PDO p at j * stride + p).
+        self._stride = stride = max(self._tx_numbers) + 1
+        self._received = [0] * (n * stride)
+        self._expected = [j * stride + number for j in range(n) for number in self._tx_sync_numbers]
+        self._status_slots = [j * stride + self._tx_status for j in range(n)] if self._tx_status in self._tx_sync_numbers else None
         self._subscribed = False
+        # canopen's PDO maps as the loop reads and writes them (PdoValues), bound on the first start or step.
+        self._pdos: list[_DrivePdos] = []
+        deferred = getattr(network, "deferred", None)
+        self._deferred: Callable[[], Any] | None = deferred if callable(deferred) else None
         lockstep = callable(getattr(network, "run_for", None)) and hasattr(network, "now_us")
         self.lockstep = lockstep
         self._pacer: _Lockstep | _WallClock = (
@@ -595,16 +730,30 @@ class CyclicController:
             return
         for j, node in enumerate(self.nodes):
             for number in self._tx_numbers:
-                node.tpdo[number].add_callback(self._counter(j, number))
+                node.tpdo[number].add_callback(self._counter(j * self._stride + number))
+        self._pdos = [
+            _DrivePdos(node, self._tx_numbers, self._rx_numbers, (self._tx_status, self._tx_position, self._tx_velocity,
+                       self._tx_current), self._rx_control, self._rx_current)
+            for node in self.nodes
+        ]  # fmt: skip
         self._subscribed = True
 
-    def _counter(self, j: int, number: int) -> Callable[[Any], None]:
-        def received(_map: Any) -> None:
-            with self._condition:
-                self._received[j, number] += 1
-                self._condition.notify_all()
+    def _counter(self, slot: int) -> Callable[[Any], None]:
+        received = self._received
+        if self.lockstep:
+            # A lockstep network has no receive thread: canopen calls back from within the send.
+            def count(_map: Any) -> None:
+                received[slot] += 1
 
-        return received
+            return count
+        condition = self._condition
+
+        def count_and_notify(_map: Any) -> None:
+            with condition:
+                received[slot] += 1
+                condition.notify_all()
+
+        return count_and_notify
 
     def start(self) -> None:
         """Reset the law and the cycle count; the next :meth:`step` is cycle 0 at ``t = 0``."""
@@ -622,10 +771,34 @@ class CyclicController:
         else:
             self._pacer.start_s = None
 
+    @property
+    def motor_speed_rpm(self) -> Array:
+        """The motor speeds (rpm) the last cycle measured (0x606C or the position differences), shape ``(n,)``."""
+        return np.array(self._speed_rpm, dtype=float)
+
     # -- one cycle ------------------------------------------------------------------------------------------
 
     def step(self) -> CycleSample:
         """Run one cycle (module docstring, steps 1-6 up to the wait for the next period) and return it."""
+        (k, t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, q, qd, reference, out, tau,
+         tau_m, current_a, setpoint, clipped, missing, overrun) = self._cycle()  # fmt: skip
+        return CycleSample(
+            k=k, t_s=t_s, bus_time_s=bus_time_s, statusword=np.array(statusword, dtype=np.int64),
+            position_qc=np.array(position_qc, dtype=np.int64), velocity_rpm=np.array(velocity_rpm, dtype=np.int64),
+            current_actual_ma=np.array(current_actual, dtype=np.int64), q=q, qd=qd, reference=reference,
+            law_output=out, tau=tau if tau is out else np.asarray(tau, dtype=float), motor_torque_nm=np.array(tau_m),
+            current_demand_a=np.array(current_a), current_setpoint_ma=np.array(setpoint, dtype=np.int64),
+            clipped=np.array(clipped, dtype=bool), missing_pdos=missing, overrun=overrun,
+        )  # fmt: skip
+
+    def _cycle(self) -> tuple[Any, ...]:
+        """One cycle: the fields of :class:`CycleSample` in its order, as Python numbers and lists (the joint state,
+        the law's output and its efforts as arrays); :meth:`step` and :meth:`run` make the arrays.
+
+        The arithmetic is that of :func:`joint_state_from_actuals`, :func:`currents_for_torques` and
+        :func:`setpoints_ma`, element by element in the same order, so the results are the same to the bit; on
+        three joints numpy's overhead per call would cost several times the arithmetic.
+        """
         if self.counts_per_turn is None or self.current_limits_ma is None:
             self.start()
         assert self.counts_per_turn is not None and self.current_limits_ma is not None
@@ -634,101 +807,118 @@ class CyclicController:
         bus_time_s, overrun = self._pacer.begin_cycle(k, self.period_us)
         t_s = k * self.period_us / 1_000_000  # correctly rounded: k T in seconds
         # 1. SYNC: the drives apply the last set-points and sample their actual values.
-        with self._condition:
-            before = self._received.copy()
-        self.network.sync.transmit()
-        expected = [(j, number) for j in range(self.n_joints) for number in self._tx_sync_numbers]
-
-        def arrived() -> bool:
-            return all(self._received[j, number] > before[j, number] for j, number in expected)
-
-        self._pacer.wait_for(arrived, self.tx_timeout_s)
-        with self._condition:
-            missing = sum(1 for j, number in expected if self._received[j, number] <= before[j, number])
-        # 2. Joint state from the TxPDOs.
-        statusword = np.array([int(node.tpdo[self._tx_status][ODIndex.STATUSWORD].raw) for node in self.nodes], dtype=np.int64)
-        position_qc = np.array(
-            [int(node.tpdo[self._tx_position][ODIndex.POSITION_ACTUAL_VALUE].raw) for node in self.nodes], dtype=np.int64
-        )
-        if self._tx_velocity is not None:
-            velocity_rpm = np.array(
-                [int(node.tpdo[self._tx_velocity][ODIndex.VELOCITY_ACTUAL_VALUE].raw) for node in self.nodes],
-                dtype=np.int64,
-            )
+        received, expected = self._received, self._expected
+        if self.lockstep:
+            before = received.copy()
+            self.network.sync.transmit()  # the TxPDOs have arrived when it returns, or not at all
+            missing = sum([received[i] <= before[i] for i in expected])
         else:
-            velocity_rpm = np.zeros(self.n_joints, dtype=np.int64)
-        if self._tx_current is not None:
-            current_actual = np.array(
-                [int(node.tpdo[self._tx_current][ODIndex.CURRENT_ACTUAL_VALUE].raw) for node in self.nodes], dtype=np.int64
-            )
-        else:
-            current_actual = np.zeros(self.n_joints, dtype=np.int64)
+            with self._condition:
+                before = received.copy()
+            self.network.sync.transmit()
+            self._pacer.wait_for(lambda: all(received[i] > before[i] for i in expected), self.tx_timeout_s)
+            with self._condition:
+                missing = sum([received[i] <= before[i] for i in expected])
+        # 2. Joint state from the TxPDOs (the values canopen holds, each frame decoded once).
+        statusword, position_qc, velocity_rpm, current_actual = zip(*[drive.read() for drive in self._pdos])
         if self.stop_on_fault:
-            for j, (node, sw) in enumerate(zip(self.nodes, statusword)):
-                if self._received[j, self._tx_status] <= before[j, self._tx_status] and self._tx_status in self._tx_sync_numbers:
-                    continue  # this cycle's statusword did not arrive (counted as missing): judge the drive by the next
-                state = decode_state(int(sw))
-                if state is not DriveState.OPERATION_ENABLED:
-                    raise ControllerError(
-                        f"node {node.id}: cycle {k} (t = {t_s:.4f} s): the drive is in {state.name} "
-                        f"(statusword 0x{int(sw):04X}), not OPERATION_ENABLED",
-                        node_id=node.id,
-                        statusword=int(sw),
-                    )
+            self._check_states(k, t_s, statusword, received, before)
         if self.velocity_window > 1 or self._tx_velocity is None:
-            speeds_rpm = self._windowed_rpm(position_qc, bus_time_s)
+            speeds_rpm: Sequence[float] = self._windowed_rpm(position_qc, bus_time_s)
         else:
             speeds_rpm = velocity_rpm
-        self.motor_speed_rpm = np.asarray(speeds_rpm, dtype=float)
-        q, qd = joint_state_from_actuals(
-            self.coupling, position_qc, speeds_rpm, self.counts_per_turn,
-            home_qc=self.home_qc, home_angle_rad=self.home_angle_rad,
-        )  # fmt: skip
+        # theta_m = 2 pi (qc - qc_0) / cpt + theta_0, omega_m = 2 pi rpm / 60, then the transmissions.
+        q_list, qd_list, speeds = [], [], []
+        for t, p, p0, c, a0, v in zip(
+            self._transmissions, position_qc, np.asarray(self.home_qc, dtype=np.int64).tolist(),
+            np.asarray(self.counts_per_turn, dtype=float).tolist(), np.asarray(self.home_angle_rad, dtype=float).tolist(),
+            speeds_rpm,
+        ):  # fmt: skip
+            v = float(v)
+            speeds.append(v)
+            q_list.append(t.joint_position((p - p0) * TAU / c + a0))
+            qd_list.append(t.joint_velocity(v * TAU / _SECONDS_PER_MINUTE))
+        self._speed_rpm = speeds
+        q, qd = np.array(q_list), np.array(qd_list)
         # 3. The law.
         reference = self.trajectory(t_s)
-        out = np.asarray(self.law.update(t_s, q, qd, reference), dtype=float)
+        out = self.law.update(t_s, q, qd, reference)
+        if type(out) is not np.ndarray or out.dtype != np.float64:
+            out = np.asarray(out, dtype=float)
         tau = out if self.output == "torque" else self.law.joint_torque_from_voltage(out, qd)  # type: ignore[attr-defined]
+        tau_list = np.asarray(tau, dtype=float).tolist()
         # 4. Currents.
-        qd_branch = qd
-        if self.rest_speed is not None:
-            hold = np.asarray(self._gravity(q), dtype=float) if callable(self._gravity) else np.zeros(self.n_joints)
-            intent = np.sign(np.asarray(tau, dtype=float) - hold) * self.rest_speed
-            qd_branch = np.where(np.abs(qd) < self.rest_speed, intent, qd)
-        tau_m, current_a = currents_for_torques(self.coupling, tau, qd_branch, self.torque_constants_nm_a)
-        setpoint, clipped = setpoints_ma(current_a, self.current_limits_ma)
+        qd_branch = qd_list if self.rest_speed is None else self._branch_speeds(q, tau_list, qd_list)
+        tau_m, current_a, setpoint, clipped = [], [], [], []
+        for t, e, v, kt, limit in zip(
+            self._transmissions, tau_list, qd_branch, self.torque_constants_nm_a.tolist(),
+            np.asarray(self.current_limits_ma, dtype=np.int64).tolist(),
+        ):  # fmt: skip
+            m = t.motor_torque_for(e, v)
+            i = m / kt
+            ma = a_to_ma(i)
+            tau_m.append(m)
+            current_a.append(i)
+            clipped.append(abs(ma) > limit)
+            setpoint.append(-limit if ma < -limit else limit if ma > limit else ma)
         # 5. RxPDOs: applied at the next SYNC; queued together, as a CAN controller takes them.
         with self._batch():
-            for node, ma in zip(self.nodes, setpoint):
-                self._preload(node, int(ma))
-                for number in self._rx_numbers:
-                    node.rpdo[number].transmit()
+            for drive, ma in zip(self._pdos, setpoint):
+                drive.send(ma)
         self.cycle = k + 1
-        return CycleSample(
-            k=k, t_s=t_s, bus_time_s=bus_time_s, statusword=statusword, position_qc=position_qc,
-            velocity_rpm=velocity_rpm, current_actual_ma=current_actual, q=q, qd=qd, reference=reference,
-            law_output=out, tau=np.asarray(tau, dtype=float), motor_torque_nm=tau_m, current_demand_a=current_a,
-            current_setpoint_ma=setpoint, clipped=clipped, missing_pdos=missing, overrun=overrun,
-        )  # fmt: skip
+        return (k, t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, q, qd, reference, out, tau,
+                tau_m, current_a, setpoint, clipped, missing, overrun)  # fmt: skip
 
-    def _windowed_rpm(self, position_qc: IntArray, sync_s: float) -> Array:
+    def _check_states(
+        self, k: int, t_s: float, statusword: Sequence[int], received: list[int], before: list[int]
+    ) -> None:
+        """Raise :class:`ControllerError` for a drive whose statusword of this cycle is not Operation Enabled."""
+        status_slots = self._status_slots
+        for j, sw in enumerate(statusword):
+            # (sw & 0x006F) == 0x0027 is exactly decode_state's OPERATION_ENABLED (its bit-5 rule never applies
+            # to that pattern); the others are decoded, for the message.
+            if sw & 0x006F == 0x0027:
+                continue
+            if status_slots is not None and received[status_slots[j]] <= before[status_slots[j]]:
+                continue  # this cycle's statusword did not arrive (counted as missing): judge the drive by the next
+            state = decode_state(int(sw))
+            if state is not DriveState.OPERATION_ENABLED:
+                node = self.nodes[j]
+                raise ControllerError(
+                    f"node {node.id}: cycle {k} (t = {t_s:.4f} s): the drive is in {state.name} "
+                    f"(statusword 0x{int(sw):04X}), not OPERATION_ENABLED",
+                    node_id=node.id,
+                    statusword=int(sw),
+                )
+
+    def _branch_speeds(self, q: Array, tau: list[float], qd: list[float]) -> list[float]:
+        """The speeds that pick the gears' power direction (``rest_speed``): at rest, the sign of ``tau - g(q)``."""
+        assert self.rest_speed is not None
+        n = len(qd)
+        hold = np.asarray(self._gravity(q), dtype=float).tolist() if callable(self._gravity) else [0.0] * n
+        return [_sign(e - h) * r if abs(v) < r else v for e, h, r, v in zip(tau, hold, self.rest_speed.tolist(), qd)]
+
+    def _windowed_rpm(self, position_qc: list[int], sync_s: float) -> list[float]:
         """Motor speeds (rpm, as a float) from the positions of the last ``velocity_window`` SYNCs.
 
         The drives sample at each SYNC, so the time between samples is the time between the SYNCs as sent
         (``sync_s``, the cycle's bus time): a late cycle does not read as a faster shaft.
         """
         history = self._positions
-        history.append((sync_s, position_qc.copy()))
+        history.append((sync_s, list(position_qc)))
         if len(history) > self.velocity_window + 1:
             del history[0]
         span = len(history) - 1
         if span == 0:
-            return np.zeros(self.n_joints)
+            return [0.0] * self.n_joints
         assert self.counts_per_turn is not None
         elapsed_s = history[-1][0] - history[0][0]
         if not elapsed_s > 0.0:
             elapsed_s = span * self.period_us * 1e-6
-        turns = (history[-1][1] - history[0][1]) / self.counts_per_turn.astype(float)
-        return turns * _SECONDS_PER_MINUTE / elapsed_s
+        cpt = np.asarray(self.counts_per_turn, dtype=float).tolist()
+        return [
+            (p1 - p0) / c * _SECONDS_PER_MINUTE / elapsed_s for p1, p0, c in zip(history[-1][1], history[0][1], cpt)
+        ]
 
     def run(
         self,
@@ -751,9 +941,9 @@ class CyclicController:
         Returns
         -------
         ControllerRecord
-            Also kept as :attr:`record`. If a cycle or ``progress`` raises (a drive left Operation Enabled, the
-            law met a singularity, the bus failed, Ctrl-C), every drive is sent 0 mA with a SYNC, :attr:`record` holds the
-            cycles before it, and the error propagates.
+            Also kept as :attr:`record` (empty while the run goes on). If a cycle or ``progress`` raises (a drive
+            left Operation Enabled, the law met a singularity, the bus failed, Ctrl-C), every drive is sent 0 mA
+            with a SYNC, :attr:`record` holds the cycles before it, and the error propagates.
         """
         if (duration_s is None) == (cycles is None):
             raise ValueError("give exactly one of duration_s and cycles")
@@ -762,29 +952,27 @@ class CyclicController:
             raise ValueError(f"the run needs at least one cycle, got {total}")
         self.start()
         n_reference = int(np.asarray(self.trajectory(0.0).position).shape[0])
-        record = ControllerRecord.empty(total, self.n_joints, n_reference)
-        self.record = record.truncated(0)
+        rows = _Rows(total, self.n_joints, n_reference)
+        self.record = ControllerRecord.empty(0, self.n_joints, n_reference)
         for row in range(total):
             try:
-                sample = self.step()
+                rows.append(self._cycle())
             except BaseException:  # Ctrl-C included: the drives must not keep the last set value
-                self.record = record.truncated(row)
+                self.record = rows.record()
                 self._safe_stop()
                 raise
-            record.put(row, sample)
             if progress is not None:
                 try:
                     progress(row + 1, total)
                 except BaseException:  # the caller's check (a limit, Ctrl-C) stops the run after this cycle
-                    self.record = record.truncated(row + 1)
+                    self.record = rows.record()
                     self._safe_stop()
                     raise
-        self.record = record
-        return record
+        self.record = rows.record()
+        return self.record
 
     def _batch(self) -> Any:
-        deferred = getattr(self.network, "deferred", None)
-        return deferred() if callable(deferred) else contextlib.nullcontext()
+        return self._deferred() if self._deferred is not None else contextlib.nullcontext()
 
     def _safe_stop(self) -> None:
         """Best effort after a failed cycle: 0 mA to every drive, applied by one SYNC."""

@@ -12,6 +12,8 @@ Command Library, "VCS") drives an EPOS2:
 - :func:`read_identity`: 0x1018 and the EPOS2 version record 0x2003;
 - :class:`PdoLayout` and :func:`apply_pdo_layout`: a PDO set written through canopen's PDO API in NMT
   Pre-operational, the unused PDOs disabled, and read back;
+- :class:`PdoValues`: the values of one canopen PDO map, read from its data in one go and written into it, as
+  ``.raw`` reads and writes them at a fraction of the cost (a cyclic host's every millisecond);
 - :func:`download_parameters`: a TOML parameter file, checked whole, written over SDO and read back,
   returning what changed; :func:`store_parameters`, :func:`restore_defaults`, :func:`reset_node`.
 
@@ -30,15 +32,17 @@ from __future__ import annotations
 
 import logging
 import math
+import operator
 import os
 import re
+import struct
 import time
 import tomllib
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 import canopen
 from canopen.objectdictionary import ODArray, ODRecord, ODVariable, datatypes
@@ -76,6 +80,7 @@ __all__ = [
     "ParameterFileError",
     "ParameterSetting",
     "PdoLayout",
+    "PdoValues",
     "RxPdo",
     "TxPdo",
     "apply_pdo_layout",
@@ -1177,6 +1182,166 @@ def apply_pdo_layout(
             )
     logger.info("node %d: PDO layout %s applied", node.id, layout.name)
     return expected
+
+
+# -- PDO values ----------------------------------------------------------------------------------------
+
+
+class PdoValues:
+    """The values one canopen ``PdoMap`` maps, read from its data in one go or written into it in place.
+
+    ``values.read(0x6041, 0x6064)`` is ``(pdo_map[0x6041].raw, pdo_map[0x6064].raw)`` and
+    ``values.write(0x2030, -120)`` is ``pdo_map[0x2030].raw = -120``, through the same public pieces of
+    canopen at a fraction of the cost: a cyclic host reads a dozen values and writes half a dozen every
+    millisecond, and each ``.raw`` costs a search of the map, a slice and a debug message formatted whether or
+    not it is logged (about 5 us in CPython). Here the map's variables (``pdo_map.map``: their ``offset``,
+    ``length`` and ``od.data_type``) give one precompiled ``struct`` for the whole frame, which decodes the
+    map's data (``pdo_map.data``: the last TxPDO canopen received) in one call; a write packs the value into
+    the map's data in place, as ``PdoVariable.set_data`` does, and calls ``pdo_map.update()``, as it does.
+    ``pdo_map.transmit()`` then sends the data as before. An object is found as ``pdo_map[index]`` finds it:
+    the first variable that maps ``index``.
+
+    The fast path takes byte-aligned variables of the fixed-size numeric types (the 8/16/32/64-bit integers,
+    REAL32/64) mapped with their full length, in a map that runs contiguously from bit 0; a value outside the
+    object's ``min``/``max``, or not an ``int`` (``float`` for REAL), goes through ``.raw``. So does anything
+    else: another kind of map (bit fields, 24-bit types, a boolean), a frame shorter than the map (``.raw``
+    raises canopen's own error then), a value that does not fit the type. Results, warnings and exceptions
+    are therefore canopen's. Nothing is logged at DEBUG level, where ``.raw`` logs every access.
+
+    The mapping is taken from the map again whenever the map has changed (canopen's ``clear``,
+    ``add_variable``, ``read``; :func:`apply_pdo_layout`).
+
+    Parameters
+    ----------
+    pdo_map : canopen.pdo.PdoMap
+        A TxPDO or RxPDO map of a node (``node.tpdo[1]``, ``node.rpdo[1]``).
+
+    Notes
+    -----
+    On a real bus, where canopen's receive thread replaces a TxPDO's data when a frame arrives, the values one
+    :meth:`read` returns come from one frame; reading ``.raw`` variable by variable can mix two.
+    """
+
+    def __init__(self, pdo_map: canopen.pdo.PdoMap) -> None:
+        self.pdo_map = pdo_map
+        self._bind()
+
+    def _bind(self) -> None:
+        source = self.pdo_map.map
+        self._source = source
+        self._count = len(source)
+        variables = tuple(var for var in source if var.length)
+        self._variables = variables
+        codes: list[str] = []
+        slots: dict[int, int] = {}
+        writers: dict[int, tuple[struct.Struct, int, float, float, bool] | None] = {}
+        end_bit = 0
+        contiguous = True
+        for position, var in enumerate(variables):
+            od = var.od
+            packer = od.STRUCT_TYPES.get(od.data_type)
+            simple = (
+                type(packer) is struct.Struct
+                and od.data_type in datatypes.NUMBER_TYPES
+                and isinstance(var.offset, int)
+                and var.offset % 8 == 0
+                and var.length == len(od)
+            )
+            first = var.index not in slots
+            if first:
+                slots[var.index] = position
+            if not simple:
+                contiguous = False
+                if first:
+                    writers[var.index] = None
+                continue
+            assert isinstance(packer, struct.Struct)
+            if first:
+                low = -math.inf if od.min is None else od.min
+                high = math.inf if od.max is None else od.max
+                writers[var.index] = (packer, var.offset // 8, low, high, od.data_type in datatypes.FLOAT_TYPES)
+            contiguous = contiguous and var.offset == end_bit
+            end_bit = var.offset + var.length
+            codes.append(packer.format.lstrip("<"))
+        self._frame = struct.Struct("<" + "".join(codes)) if contiguous and variables else None
+        self._slots = slots
+        self._writers = writers
+        self._pickers: dict[tuple[int, ...], Callable[[Sequence[int | float]], tuple[int | float, ...]]] = {}
+
+    def _current(self) -> None:
+        if self.pdo_map.map is not self._source or len(self._source) != self._count:
+            self._bind()
+
+    @property
+    def variables(self) -> tuple[canopen.pdo.PdoVariable, ...]:
+        """canopen's variables of the map, in map order (those of length 0, padding, left out)."""
+        self._current()
+        return self._variables
+
+    def read(self, *indices: int) -> tuple[int | float, ...]:
+        """The values of objects ``indices`` in the map's data (the last frame received, for a TxPDO).
+
+        Without ``indices``: every mapped value, in map order.
+
+        Raises
+        ------
+        KeyError
+            An object the map does not hold (as ``pdo_map[index]``).
+        """
+        self._current()
+        frame = self._frame
+        values = None
+        if frame is not None:
+            try:
+                values = frame.unpack_from(self.pdo_map.data)
+            except (struct.error, TypeError):
+                pass  # a short frame: .raw raises canopen's error for it
+        if not indices:
+            return values if values is not None else tuple(var.raw for var in self._variables)
+        pick = self._pickers.get(indices)
+        if pick is None:
+            pick = self._picker(indices)
+        if values is not None:
+            return pick(values)
+        return tuple(var.raw for var in pick(self._variables))  # type: ignore[attr-defined]
+
+    def _picker(self, indices: tuple[int, ...]) -> Callable[[Sequence[Any]], tuple[Any, ...]]:
+        try:
+            positions = [self._slots[index] for index in indices]
+        except KeyError as exc:
+            raise KeyError(f"0x{exc.args[0]:04X} is not mapped in {self.pdo_map.name}") from None
+        if len(positions) == 1:
+            (only,) = positions
+            pick: Callable[[Sequence[Any]], tuple[Any, ...]] = lambda values: (values[only],)  # noqa: E731
+        else:
+            pick = operator.itemgetter(*positions)
+        self._pickers[indices] = pick
+        return pick
+
+    def write(self, index: int, value: int | float) -> None:
+        """``pdo_map[index].raw = value``: the value into the map's data, then ``pdo_map.update()``.
+
+        Raises
+        ------
+        KeyError
+            An object the map does not hold.
+        """
+        self._current()
+        try:
+            writer = self._writers[index]
+        except KeyError:
+            raise KeyError(f"0x{index:04X} is not mapped in {self.pdo_map.name}") from None
+        if writer is not None:
+            packer, offset, low, high, real = writer
+            if (type(value) is int or (real and type(value) is float)) and low <= value <= high:
+                try:
+                    packer.pack_into(self.pdo_map.data, offset, value)
+                except (struct.error, TypeError):
+                    pass  # out of the type's range, or no room: .raw raises canopen's error
+                else:
+                    self.pdo_map.update()
+                    return
+        self._variables[self._slots[index]].raw = value
 
 
 # -- parameter files --------------------------------------------------------------------------------

@@ -30,7 +30,7 @@ let simulated time pass between commands. Do not start canopen's periodic servic
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import canopen
 
@@ -102,6 +102,7 @@ class LockstepNetwork(canopen.Network):
         self.taps: list[Callable[[CanFrame], None]] = []
         self._timed = scheduler.medium is not None
         self._deferred: list[CanFrame] | None = None
+        self._deferral = _Deferral(self)
         scheduler.sink = self._deliver
         if self._timed:
             scheduler.monitor = self._on_bus
@@ -131,24 +132,26 @@ class LockstepNetwork(canopen.Network):
         self.scheduler.inject(frame)
         self._settle(frame)
 
-    @contextlib.contextmanager
-    def deferred(self) -> Iterator[None]:
+    def deferred(self) -> contextlib.AbstractContextManager[None]:
         """Queue the frames sent in the block at the current instant, then run once for all of them.
 
         A host that writes several RxPDOs in a row hands them to its CAN controller together; sent one by one
         here, each would wait for the previous to cross the bus. Inside the block a send only queues the frame
         (at ``now_us``, in order); on leaving it the simulation runs as after one send of the last frame: until
-        the bus has settled (timed medium) and at least ``response_time_us``.
+        the bus has settled (timed medium) and at least ``response_time_us``. Nested blocks run once, at the
+        end of the outer one; a block left by an exception leaves its frames queued without running.
         """
+        return self._deferral
+
+    def _begin_deferral(self) -> bool:
         if self._deferred is not None:
-            yield  # already deferring: the outer block runs the simulation
-            return
+            return False  # already deferring: the outer block runs the simulation
         self._deferred = []
-        try:
-            yield
-        finally:
-            frames, self._deferred = self._deferred, None
-        if not frames:
+        return True
+
+    def _end_deferral(self, run: bool) -> None:
+        frames, self._deferred = self._deferred, None
+        if not run or not frames:
             return
         if self._timed:
             self._settle(frames[-1])
@@ -168,7 +171,10 @@ class LockstepNetwork(canopen.Network):
                         f"{frame.can_id:03X} at t = {start_us} us: frames queued before t = {scheduler.now_us} us "
                         "are still on their way (a drive sending at every tick? a saturated bus?)"
                     )
-                scheduler.step()
+                # Ticks in which nothing reaches a drive run at once (a co-simulation's compiled quiet ticks);
+                # they end before the next delivery, so the loop sees every change of settled().
+                if not scheduler.run_quiet((limit_us - scheduler.now_us) // scheduler.tick_us):
+                    scheduler.step()
             mark = scheduler.mark()
         if scheduler.now_us < start_us + self.response_time_us:
             scheduler.run_until(start_us + self.response_time_us)
@@ -191,3 +197,20 @@ class LockstepNetwork(canopen.Network):
     def run_until(self, t_us: int) -> None:
         """Run the simulation until ``now_us == t_us``."""
         self.scheduler.run_until(t_us)
+
+
+class _Deferral:
+    """The context manager :meth:`LockstepNetwork.deferred` returns (one per network; re-entrant by nesting)."""
+
+    __slots__ = ("_network", "_outer")
+
+    def __init__(self, network: LockstepNetwork) -> None:
+        self._network = network
+        self._outer: list[bool] = []
+
+    def __enter__(self) -> None:
+        self._outer.append(self._network._begin_deferral())
+
+    def __exit__(self, exc_type: object, exc: object, traceback: object) -> None:
+        if self._outer.pop():
+            self._network._end_deferral(run=exc_type is None)

@@ -138,6 +138,9 @@ class SetPoint:
 
     Seed 003's computed-torque moves (sec. 3.4.1) are set-points applied at ``t = 0`` from rest at home:
     ``SetPoint(SEED003_CT_TARGETS_M[0])``.
+
+    Every call returns the same :class:`Reference`, whose arrays are read-only (a cyclic host asks for it
+    every period; copy an array to change it).
     """
 
     position: tuple[float, ...]
@@ -146,11 +149,15 @@ class SetPoint:
     def __post_init__(self) -> None:
         object.__setattr__(self, "position", tuple(float(v) for v in _vector(self.position, "SetPoint.position")))
         _check_space(self.space, "SetPoint")
-
-    def __call__(self, t_s: float) -> Reference:
         p = np.array(self.position)
         zero = np.zeros(p.size)
-        return Reference(p, zero, zero.copy())
+        reference = Reference(p, zero, zero.copy())
+        for array in reference:
+            array.flags.writeable = False
+        object.__setattr__(self, "_reference", reference)
+
+    def __call__(self, t_s: float) -> Reference:
+        return self._reference  # type: ignore[attr-defined,no-any-return]
 
 
 @dataclass(frozen=True)
