@@ -22,7 +22,9 @@ class Pacer:
         wall_s(sim_us) = wall0_s + (sim_us - sim0_us) * 1e-6 / rate
 
     A tick that starts (:meth:`check` or :meth:`wait_until`) more than ``slack_us`` after its due wall time
-    is an *overrun*. A late loop is never re-anchored: it catches up by running ticks back to back, so
+    is an *overrun*. :meth:`wait_until` sleeps blind; :meth:`wait_for` waits with a function of the
+    caller's, which may end early (the real-time loop of :mod:`hil.serve` waits in the bus's receive, so
+    that a frame arriving ends the wait). A late loop is never re-anchored: it catches up by running ticks back to back, so
     simulation time never skips.
 
     Parameters
@@ -135,6 +137,40 @@ class Pacer:
         lateness_s = self._clock() - due_s
         self._record(lateness_s)
         return lateness_s
+
+    def remaining_s(self, sim_us: int) -> float:
+        """Wall seconds left until ``sim_us`` is due (zero or negative: due already); anchors if unstarted."""
+        return self.wall_time_s(sim_us) - self._clock()
+
+    def wait_for(self, sim_us: int, wait: Callable[[float], bool]) -> bool:
+        """Wait until ``sim_us`` is due, or less if ``wait`` returns early because input came.
+
+        ``wait(timeout_s)`` must block for at most ``timeout_s`` seconds and say whether it returned because of
+        input; the real-time loop passes a blocking receive from the bus, so that it sleeps until the next
+        tick is due *or* a frame arrives. It is called once, with the wall time left until ``sim_us`` is due,
+        and only if that is positive; the call counts as a sleep (``sleeps``; ``slept_s`` adds the wall time
+        the call took). No tick is recorded: the caller records the tick it runs with :meth:`check`.
+
+        Parameters
+        ----------
+        sim_us : int
+            Simulation time to wait for, in microseconds.
+        wait : callable
+            ``wait(timeout_s) -> bool``, as above.
+
+        Returns
+        -------
+        bool
+            What ``wait`` returned; ``False`` without calling it if ``sim_us`` is due already.
+        """
+        ahead_s = self.remaining_s(sim_us)
+        if ahead_s <= 0.0:
+            return False
+        self._sleeps += 1
+        started_s = self._clock()
+        woken = wait(ahead_s)
+        self._slept_s += self._clock() - started_s
+        return bool(woken)
 
     def stats(self) -> dict[str, float | int]:
         """Pacing counters since :meth:`start`.

@@ -194,8 +194,7 @@ class BusPort:
     def drain(self, now_us: int) -> list[Received]:
         """Take every message already waiting on the bus, without blocking.
 
-        A transient receive error (the interface went down) ends the drain: it is counted in
-        :attr:`receive_errors` and logged, and the frames taken before it are returned.
+        The same as :meth:`receive` with ``timeout_s = 0``.
 
         Parameters
         ----------
@@ -210,12 +209,41 @@ class BusPort:
         Raises
         ------
         can.CanError
+            If the bus fails while receiving for any reason but a transient one (see :meth:`receive`).
+        """
+        return self.receive(0.0, now_us)
+
+    def receive(self, timeout_s: float, now_us: int) -> list[Received]:
+        """Wait up to ``timeout_s`` for a message, then take every message waiting behind it, without blocking.
+
+        One blocking ``bus.recv(timeout=timeout_s)``, then ``bus.recv(timeout=0)`` until the bus is empty: the
+        real-time loop waits here for its next tick, so that a frame is taken off the bus as it arrives
+        instead of at the next wake-up. A transient receive error (the interface went down) ends the call:
+        it is counted in :attr:`receive_errors` and logged, and the frames taken before it are returned.
+
+        Parameters
+        ----------
+        timeout_s : float
+            Longest wait for the first message, in seconds of wall time; 0 does not block.
+        now_us : int
+            Simulation time to stamp the frames with, in microseconds.
+
+        Returns
+        -------
+        list of Received
+            In arrival order; empty if nothing came in time, or only CAN FD frames (counted in
+            :attr:`frames_rejected`).
+
+        Raises
+        ------
+        can.CanError
             If the bus fails while receiving for any other reason (not counted: the interface is gone).
         """
         received: list[Received] = []
+        timeout = timeout_s
         while True:
             try:
-                msg = self.bus.recv(timeout=0)
+                msg = self.bus.recv(timeout=timeout)
             except can.CanOperationError as exc:
                 if exc.error_code not in _TRANSIENT_RECEIVE_ERRNOS:
                     raise
@@ -225,6 +253,7 @@ class BusPort:
                 break
             if msg is None:
                 break
+            timeout = 0.0
             try:
                 item = from_message(msg, now_us)
             except ValueError as exc:

@@ -8,6 +8,12 @@ variables cannot change a run. Virtual buses keep the timestamps they are given
 python-can's ``udp_multicast`` interface is deliberately not offered; for several processes on one machine
 without vcan use python-can-remote (``remote:``), preferably with the emulator hosting the server
 (:class:`RemoteServerThread`). Never use python-can periodic sends over a remote bus (DESIGN section 5).
+
+The hosted server is python-can-remote's, with its per-client socket handling replaced: each client's
+socket is read in large chunks (one system call for all the websocket frames that have arrived, not three
+per frame) and the CAN frames that queued up for a client are written to it together. In the emulator's
+process every system call lets go of the interpreter lock, which the emulator loop may then hold for a
+tick; fewer calls mean the host's SYNC reaches the drives, and their TxPDOs the host, sooner.
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ import ipaddress
 import logging
 import socket
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, Literal
@@ -23,6 +31,8 @@ from urllib.parse import urlsplit
 
 import can
 import can_remote  # type: ignore[import-untyped]
+import can_remote.server  # type: ignore[import-untyped]
+import can_remote.websocket  # type: ignore[import-untyped]
 
 __all__ = [
     "ACCEPTED_FORMS",
@@ -58,6 +68,13 @@ _IFNAMSIZ = 16
 _CLIENT_CLOSE_GRACE_S = 0.5
 # Upper bound on the wait for client handlers to release their buses (python-can-remote polls at 0.5 s).
 _CLIENT_EXIT_TIMEOUT_S = 5.0
+# Largest read from a client's socket, and most frames sent to a client in one write.
+_READ_CHUNK = 65536
+_SEND_BATCH = 64
+# How long a client's sending thread waits for a frame before it looks whether the client is still there.
+_SEND_POLL_S = 0.5
+# The websocket subprotocols python-can-remote speaks, preferred first.
+_SUBPROTOCOLS = ("can.binary+json.v1", "can.json.v1")
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,13 +213,149 @@ def is_loopback_host(host: str) -> bool:
         return False
 
 
+def _frame_header(opcode: int, length: int) -> bytes:
+    """The header of a final, unmasked websocket frame (RFC 6455 section 5.2), as a server sends it."""
+    first = 0x80 | opcode
+    if length < 126:
+        return bytes((first, length))
+    if length < 1 << 16:
+        return bytes((first, 126)) + length.to_bytes(2, "big")
+    return bytes((first, 127)) + length.to_bytes(8, "big")
+
+
+class _ServerWebSocket(can_remote.websocket.WebSocket):  # type: ignore[misc]
+    """The server end of a python-can-remote websocket, with fewer system calls than the library's own.
+
+    * Reads take whatever has arrived, up to 64 KiB, into a buffer that the frames are then cut from: one
+      ``recv`` for every frame that came together, where the library makes three per frame (header, mask,
+      payload). Each system call lets go of the interpreter lock, and getting it back can mean waiting for
+      the emulator loop to finish a tick, so in the emulator's process this is latency, not only CPU.
+    * :meth:`corked` collects the frames the calling thread sends and writes them with one ``sendall``.
+
+    Parameters
+    ----------
+    sock : socket.socket
+        The client's connection, after the HTTP upgrade.
+    protocol : str
+        The websocket subprotocol agreed with the client.
+    """
+
+    def __init__(self, sock: socket.socket, protocol: str) -> None:
+        super().__init__(None, protocol, sock=sock)
+        self._received = bytearray()
+        self._cork: bytearray | None = None
+        self._cork_thread: int | None = None
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Whether data is ready (buffered already, or on the socket within ``timeout`` seconds)."""
+        return bool(self._received) or bool(super().wait(timeout))
+
+    def _read_exactly(self, n: int) -> bytearray:
+        buffer = self._received
+        while len(buffer) < n:
+            chunk = self.socket.recv(_READ_CHUNK)
+            if not chunk:
+                raise can_remote.websocket.WebsocketClosed(1006, "Socket closed unexpectedly")
+            buffer += chunk
+        data = buffer[:n]
+        del buffer[:n]
+        return data
+
+    def send_frame(self, opcode: int, data: bytes | bytearray = b"") -> None:
+        """Send one frame, or add it to the batch if the calling thread has corked the socket."""
+        if self._cork is not None and self._cork_thread == threading.get_ident():
+            self._cork += _frame_header(opcode, len(data))
+            self._cork += data
+            return
+        super().send_frame(opcode, data)
+
+    @contextmanager
+    def corked(self) -> Iterator[None]:
+        """Within the block, the calling thread's frames are collected; they are written together at its end.
+
+        Frames from other threads (the library answers pings from the receiving thread) go out at once.
+        """
+        assert not self.mask, "only the server end sends unmasked frames"
+        self._cork = bytearray()
+        self._cork_thread = threading.get_ident()
+        try:
+            yield
+        finally:
+            batch, self._cork, self._cork_thread = self._cork, None, None
+            if batch:
+                with self._send_lock:
+                    if not self.closed:
+                        self.socket.sendall(batch)
+
+
+class _ServerProtocol(can_remote.server.RemoteServerProtocol):  # type: ignore[misc]
+    """python-can-remote's per-client protocol, sending the CAN frames that have queued up in one write.
+
+    The library's sending thread takes one frame off the client's bus and writes it, then the next: three
+    TxPDOs answering a SYNC become three writes, each of which lets go of the interpreter lock to the
+    emulator loop. Here the thread takes every frame waiting (up to 64) and writes them together.
+    """
+
+    def _send_to_client(self) -> None:
+        bus = self.bus
+        websocket: _ServerWebSocket = self._ws
+        while self.running:
+            try:
+                first = bus.recv(_SEND_POLL_S)
+                if first is None:
+                    continue
+                batch = [first]
+                while len(batch) < _SEND_BATCH:
+                    more = bus.recv(0)
+                    if more is None:
+                        break
+                    batch.append(more)
+            except Exception as exc:  # as the library does: report to the client, carry on
+                logger.exception("python-can-remote client bus failed")
+                self.send_error(exc)
+                continue
+            with websocket.corked():
+                for msg in batch:
+                    self.send_msg(msg)
+        logger.info("python-can-remote client gone, releasing its bus")
+        bus.shutdown()
+
+
+class _ClientHandler(can_remote.server.ClientRequestHandler):  # type: ignore[misc]
+    """The library's HTTP handler, upgrading to a :class:`_ServerProtocol` over a :class:`_ServerWebSocket`."""
+
+    def start_websocket(self) -> None:
+        offered = {p.strip() for p in self.headers.get("Sec-WebSocket-Protocol", _SUBPROTOCOLS[1]).split(",")}
+        chosen = next((p for p in _SUBPROTOCOLS if p in offered), _SUBPROTOCOLS[1])
+        accept = can_remote.websocket.get_accept_key(self.headers["Sec-WebSocket-Key"])
+        self.send_response(101)
+        self.send_header("Upgrade", "WebSocket")
+        self.send_header("Connection", "Upgrade")
+        self.send_header("Sec-WebSocket-Accept", accept)
+        self.send_header("Sec-WebSocket-Protocol", chosen)
+        self.end_headers()
+        logger.info("python-can-remote client %s connected (%s)", self.address_string(), chosen)
+        protocol = _ServerProtocol(self.server.config, _ServerWebSocket(self.request, chosen))
+        self.server.clients.append(protocol)
+        try:
+            protocol.run()
+        finally:
+            self.server.clients.remove(protocol)
+            logger.info("python-can-remote client %s disconnected", self.address_string())
+
+
 class _Server(can_remote.RemoteServer):  # type: ignore[misc]
     """python-can-remote's server, keeping its client handler threads so that stopping can join them,
-    and reporting handler errors through logging instead of stderr."""
+    reporting handler errors through logging instead of stderr, and serving each client with
+    :class:`_ClientHandler` (fewer system calls per frame, see :class:`_ServerWebSocket`)."""
+
+    #: The HTTP handler of each client connection.
+    handler_class: type = _ClientHandler
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         self.handler_threads: list[threading.Thread] = []
         super().__init__(*args, **kwargs)
+        self.RequestHandlerClass = self.handler_class
 
     def process_request(self, request: Any, client_address: Any) -> None:
         self.handler_threads = [t for t in self.handler_threads if t.is_alive()]

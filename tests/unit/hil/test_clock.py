@@ -66,3 +66,37 @@ def test_pacer_starts_lazily_at_first_wait() -> None:
 def test_pacer_rejects_bad_arguments(kwargs: dict[str, float]) -> None:
     with pytest.raises(ValueError):
         Pacer(**kwargs)  # type: ignore[arg-type]
+
+
+def test_pacer_wait_for_hands_the_time_left_to_the_wait_function() -> None:
+    clock = FakeClock()
+    pacer = Pacer(clock=clock, sleep=clock.sleep)
+    pacer.start(0)
+    clock.now_s += 0.0003
+    asked: list[float] = []
+
+    def woken_by_input_after_half(timeout_s: float) -> bool:
+        asked.append(timeout_s)
+        clock.now_s += timeout_s / 2
+        return True
+
+    assert pacer.remaining_s(1000) == pytest.approx(0.0007)
+    assert pacer.wait_for(1000, woken_by_input_after_half) is True
+    assert asked == [pytest.approx(0.0007)]
+    stats = pacer.stats()
+    assert stats["sleeps"] == 1 and stats["slept_s"] == pytest.approx(0.00035)  # the time the wait took
+    assert stats["ticks"] == 0 and clock.sleeps == []  # no tick recorded, no blind sleep
+
+
+def test_pacer_wait_for_does_not_wait_when_due() -> None:
+    clock = FakeClock()
+    pacer = Pacer(clock=clock, sleep=clock.sleep)
+    pacer.start(0)
+    clock.now_s += 0.002
+
+    def never(timeout_s: float) -> bool:
+        raise AssertionError("must not wait for an instant already due")
+
+    assert pacer.remaining_s(1000) == pytest.approx(-0.001)
+    assert pacer.wait_for(1000, never) is False
+    assert pacer.stats()["sleeps"] == 0

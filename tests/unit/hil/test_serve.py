@@ -127,7 +127,8 @@ def test_run_realtime_stops_on_event(buses: tuple[can.BusABC, can.BusABC]) -> No
     finally:
         timer.cancel()
         timer.join()
-    assert stats["now_us"] > 0 and stats["now_us"] % 1000 == 0
+    # The loop stops before its next tick (it used to finish a 1 ms batch first): a whole number of ticks.
+    assert stats["now_us"] > 0 and stats["now_us"] % 100 == 0
 
 
 def test_run_realtime_rejects_partial_tick_duration(buses: tuple[can.BusABC, can.BusABC]) -> None:
