@@ -16,7 +16,8 @@ The real-time factor is simulated seconds per wall second (above 1: faster than 
 (``deterministic=1``).
 
 ``--breakdown`` adds one run per system with its parts timed (plant step, drives, the rest of the coupled tick,
-the scheduler, the host), in microseconds of wall time per 100 us tick.
+the scheduler, the quiet ticks run at once by ``Scheduler.run_quiet``, the host), in microseconds of wall time
+per 100 us tick (averaged over all ticks, quiet or not).
 
 Run: ``.venv/bin/python bench/lockstep_cosim.py [--seconds 1.0] [--repeats 3] [--systems rehab,delta,rrr] [--breakdown]``
 """
@@ -171,6 +172,7 @@ def breakdown(build: Callable[[], Bench], seconds: float) -> dict[str, float]:
     wrap(cosim_module.CoSimulation, "_plant_step", "plant")
     wrap(cosim_module.CoSimulation, "_tick", "tick")
     wrap(scheduler_module.Scheduler, "step", "step")
+    wrap(scheduler_module.Scheduler, "run_quiet", "quiet")
     wrap(EposDrive, "advance_to_port", "drives")
     wrap(EposDrive, "finish_tick", "drives")
     try:
@@ -184,12 +186,14 @@ def breakdown(build: Callable[[], Bench], seconds: float) -> dict[str, float]:
         bench.network.disconnect()
     ticks = seconds * 1e4
     per_tick = {k: v / 1e3 / ticks for k, v in totals.items()}
+    quiet = per_tick.get("quiet", 0.0)
     return {
         "plant": per_tick["plant"],
         "drives": per_tick["drives"],
         "coupling": per_tick["tick"] - per_tick["plant"] - per_tick["drives"],
         "scheduler": per_tick["step"] - per_tick["tick"],
-        "host": (wall / 1e3 - totals["step"] / 1e3) / ticks,
+        "quiet": quiet,
+        "host": (wall / 1e3 - totals["step"] / 1e3 - totals.get("quiet", 0) / 1e3) / ticks,
         "total": wall / 1e3 / ticks,
     }
 
@@ -225,7 +229,7 @@ def main() -> None:
         if args.breakdown:
             parts = breakdown(SYSTEMS[name], args.seconds)
             print(f"  {name:6s} us per tick: " + ", ".join(f"{k} {v:.1f}" for k, v in parts.items()))
-            for k in ("plant", "drives", "host"):
+            for k in ("plant", "drives", "quiet", "host"):
                 figures[f"{name}_{k}_us"] = parts[k]
     figures["deterministic"] = int(deterministic)
     print(result_line("lockstep_cosim", **figures))

@@ -160,11 +160,11 @@ QUIET_LAYOUT: Final = (
     "k_e", "el_decay", "el_gain", "el_mean_i", "el_mean_u", "k_t", "overcurrent_a", "average_coefficient",
     "current_a", "average_a", "integrator_v", "pi_saturated", "ps_saturated", "mean_square_a2", "i2t_active",
     "omega_rad_s", "angle_rad",
-    "sample_a", "clamped_demand_a", "limit_a", "torque_nm", "current_mode",
+    "sample_a", "clamped_demand_a", "limit_a", "torque_nm", "current_mode", "powered",
 )  # fmt: skip
 QUIET_FIELDS: Final = len(QUIET_LAYOUT)
 _Q_CURRENT, _Q_AVERAGE, _Q_INTEGRATOR, _Q_PI_SATURATED, _Q_PS_SATURATED, _Q_MEAN_SQUARE, _Q_I2T_ACTIVE = range(15, 22)
-_Q_OMEGA, _Q_ANGLE, _Q_SAMPLE, _Q_DEMAND, _Q_LIMIT, _Q_TORQUE, _Q_CURRENT_MODE = range(22, 29)
+_Q_OMEGA, _Q_ANGLE, _Q_SAMPLE, _Q_DEMAND, _Q_LIMIT, _Q_TORQUE, _Q_CURRENT_MODE, _Q_POWERED = range(22, 30)
 # The objects an event-driven TPDO may map for a tick to count as quiet: the statusword, which changes inside
 # quiet ticks only with the I2t limit (the caller stops before that tick).
 _QUIET_STABLE_OBJECTS: Final = frozenset({(int(ODIndex.STATUSWORD), 0)})
@@ -318,6 +318,7 @@ class EposDrive:
         # The mechanical port: free shaft (False) or one owned by an external model (attach_shaft).
         self._external_shaft = False
         self._shaft_torque_nm = 0.0  # external shaft: mean k_t i over the last tick
+        self._quiet_key: tuple[object, ...] | None = None  # begin_quiet_ticks: the constants last written, and where
         self._port_tick_us: int | None = None  # a tick paused at the mechanical port (advance_to_port)
         # Digital inputs and the free shaft's end stops (DriveConfig.switches).
         layout = self.config.switches
@@ -743,7 +744,8 @@ class EposDrive:
 
         A quiet tick of an external-shaft drive is one in which nothing arrives and nothing is sent, the
         state machine and the protocol services have nothing due, and no 1 kHz task runs: only the 10 kHz
-        current loop works, on a demand that stays constant. :class:`hil.cosim.CoSimulation` runs such ticks
+        current loop works, on a demand that stays constant (or, with the power stage off, the winding stays
+        open). :class:`hil.cosim.CoSimulation` runs such ticks
         for all its drives and the plant in one compiled call; the arithmetic there repeats
         :meth:`_drive_step`'s bit for bit. The caller may run fewer ticks than returned (it stops before a
         tick that would trip the over-current protection or switch the I2t limit, whose statusword bit
@@ -776,10 +778,11 @@ class EposDrive:
             return 0
         sm = self.state_machine
         state = sm.state
-        if state not in _POWER_STATES or state in _RAMP_STATES:
+        if state in _RAMP_STATES:
             return 0
+        powered = state in _POWER_STATES
         supply_v = self.power_stage.supply_voltage_v
-        if not supply_v > 0.0:
+        if powered and not supply_v > 0.0:
             return 0
         # The horizon: the next whole millisecond (the 1 kHz tasks) and every service's next deadline.
         horizon_us = now_us - now_us % SLOW_TICK_US + SLOW_TICK_US
@@ -814,19 +817,28 @@ class EposDrive:
         motor = self.motor
         i2t = self.i2t
         controller = self.current_controller
+        # Powered, the tick's limit_a caches the decay for the time constant first; off, update uses the cached.
+        decay = i2t.decay_for(self._thermal_time_constant_s) if powered else i2t.decay
         kp, ki_t = controller.sample_gains
-        row[:] = (
-            demand_a,
-            self._peak_current_a,
-            self._continuous_current_a,
-            i2t.decay_for(self._thermal_time_constant_s),
-            kp,
-            ki_t,
-            supply_v,
-            *motor.electrical_coefficients,
-            self._torque_constant_nm_a,
-            self._overcurrent_a,
-            CurrentAverager.COEFFICIENT,
+        # The constants (columns 1-14) change with the store, the supply or the I2t decay only: written again into
+        # the same row only then (the caller hands each drive its own row each time; the loop copies them along).
+        key = (id(row), self._tick_revision, supply_v, decay, kp, ki_t)
+        if key != self._quiet_key:
+            row[1:15] = (
+                self._peak_current_a,
+                self._continuous_current_a,
+                decay,
+                kp,
+                ki_t,
+                supply_v,
+                *motor.electrical_coefficients,
+                self._torque_constant_nm_a,
+                self._overcurrent_a,
+                CurrentAverager.COEFFICIENT,
+            )
+            self._quiet_key = key
+        row[0] = demand_a
+        row[15:] = (
             motor.current_a,
             self.current_averager.current_a,
             controller.integrator_v,
@@ -841,6 +853,7 @@ class EposDrive:
             self._current_limit_a,
             self._shaft_torque_nm,
             1.0 if current_mode else 0.0,
+            1.0 if powered else 0.0,
         )
         return ticks
 
@@ -864,17 +877,20 @@ class EposDrive:
         controller.integrator_v = row[_Q_INTEGRATOR]
         controller.saturated = row[_Q_PI_SATURATED] != 0.0
         power_stage = self.power_stage
-        power_stage.enabled = True
-        power_stage.saturated = row[_Q_PS_SATURATED] != 0.0
         self.i2t.mean_square_a2 = row[_Q_MEAN_SQUARE]
         self.i2t.active = row[_Q_I2T_ACTIVE] != 0.0
         self.current_sample_a = row[_Q_SAMPLE]
         self.current_demand_a = demand_a = row[_Q_DEMAND]
-        if row[_Q_CURRENT_MODE] != 0.0:
-            self.regulator_demand_a = demand_a
-        self._current_limit_a = row[_Q_LIMIT]
         self._shaft_torque_nm = row[_Q_TORQUE]
-        self._overcurrent_latched = False
+        if row[_Q_POWERED] != 0.0:
+            power_stage.enabled = True
+            power_stage.saturated = row[_Q_PS_SATURATED] != 0.0
+            if row[_Q_CURRENT_MODE] != 0.0:
+                self.regulator_demand_a = demand_a
+            self._current_limit_a = row[_Q_LIMIT]
+            self._overcurrent_latched = False
+        else:
+            power_stage.enabled = False  # the winding open: no current, no torque (as _drive_step)
         self._next_tick_us = last_us + TICK_US
 
     # -- faults -----------------------------------------------------------------------------

@@ -736,7 +736,12 @@ class CoSimulation:
         #: Whether :meth:`run_quiet_ticks` may run: ``None`` (default) when the kernels are compiled, ``True`` or
         #: ``False`` to force it (set before the first tick; the tests compare both ways).
         self.quiet_ticks: bool | None = None
-        self._quiet_plan: tuple[Any, ...] | tuple[()] | None = None
+        # Built (and compiled, or loaded from numba's cache) now, not at the first quiet tick: a real-time run
+        # must not stall there.
+        self._quiet_plan: tuple[Any, ...] | tuple[()] | None = self._make_quiet_plan()
+        if self._quiet_plan:
+            loop, prm, cpl, maps, state, drv, scratch = self._quiet_plan
+            loop(prm, cpl, maps, state.copy(), drv.copy(), scratch, np.empty((0, 4 * n)), 0, False, self._step_s, _TICK_S)
 
     # -- state -------------------------------------------------------------------------------------------
 
@@ -907,15 +912,15 @@ class CoSimulation:
         ticks one by one when it returns 0. The arithmetic is :meth:`_tick`'s, in the same order, compiled
         (:mod:`hil.cosim_kernels`): the same bits as ticking one by one. It applies to the default plant step
         (one tick) and midpoint rule, a plant with a compiled quiet loop (seed 003's platform, seed 000's Delta), no external
-        force, the mechanism released, and :class:`epos.EposDrive` drives; it is off when the kernels are not
+        force, and :class:`epos.EposDrive` drives (the mechanism held or not); it is off when the kernels are not
         compiled (``EPOS_HIL_NO_JIT``), where ticking one by one is faster.
         """
         plan = self._quiet_plan
-        if plan is None:
+        if plan is None or (self.quiet_ticks and not plan):  # forced on after construction: build it now
             plan = self._quiet_plan = self._make_quiet_plan()
-        if not plan or max_ticks <= 0 or now_us != self._next_tick_us:
+        if not plan or self.quiet_ticks is False or max_ticks <= 0 or now_us != self._next_tick_us:
             return 0
-        if self._clamped or (self._release_us is not None and now_us < self._release_us):
+        if self._release_us is not None and now_us < self._release_us:
             return 0
         if self.external_force is not None or self._ticks_in_step != 0 or any(self._frames):
             return 0
@@ -931,7 +936,7 @@ class CoSimulation:
         state[9:12] = self._omega
         state[12:15] = self._alpha
         rec = np.empty((ticks, 4 * n))
-        ran = int(loop(prm, cpl, maps, state, drv, scratch, rec, ticks, self._step_s, _TICK_S))
+        ran = int(loop(prm, cpl, maps, state, drv, scratch, rec, ticks, self._clamped, self._step_s, _TICK_S))
         if ran == 0:
             return 0
         for i, drive in enumerate(self.drives):
@@ -1160,8 +1165,8 @@ def run_sync_stepped(
             if max_syncs is not None and syncs >= max_syncs:
                 continue  # taken off the bus after the last SYNC: left queued in the scheduler
             if frame.can_id == cob_id and not (frame.rtr or frame.extended or frame.error):
-                for _ in range(period_ticks):
-                    scheduler.step()
+                scheduler.step()  # the SYNC's tick, then the rest of the period (quiet ticks at once)
+                scheduler.run_until(scheduler.now_us + (period_ticks - 1) * tick_us)
                 ticks += period_ticks
                 syncs += 1
             elif service_ticks and _is_service_request(frame):

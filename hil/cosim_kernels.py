@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from plant._jit import kernel
-from plant.kernels import OK, delta_midpoint_step, rehab_midpoint_step
+from plant.kernels import OK, delta_midpoint_step, joint_effort, rehab_midpoint_step
 
 __all__ = ["PLANT_KERNELS_SHA256", "RECORD_WIDTH", "delta_quiet_ticks", "rehab_quiet_ticks"]
 
@@ -40,16 +40,17 @@ RECORD_WIDTH: Final = 12
 _DEMAND, _PEAK, _CONT, _I2T_DECAY, _KP, _KI_T, _SUPPLY = 0, 1, 2, 3, 4, 5, 6
 _KE, _EL_DECAY, _EL_GAIN, _EL_MEAN_I, _EL_MEAN_U, _KT, _OVERCURRENT, _AVG_COEF = 7, 8, 9, 10, 11, 12, 13, 14
 _CURRENT, _AVERAGE, _INTEGRATOR, _PI_SAT, _PS_SAT, _MEAN_SQUARE, _I2T_ACTIVE = 15, 16, 17, 18, 19, 20, 21
-_OMEGA, _ANGLE, _SAMPLE, _CLAMPED, _LIMIT, _TORQUE = 22, 23, 24, 25, 26, 27
+_OMEGA, _ANGLE, _SAMPLE, _CLAMPED, _LIMIT, _TORQUE, _POWERED = 22, 23, 24, 25, 26, 27, 29
 
 
 @kernel
 def drive_current_tick(row: NDArray[np.float64], out: NDArray[np.float64]) -> bool:
     """One tick of one drive's current loop from ``row`` into ``out`` (same layout); False: stop before it.
 
-    ``EposDrive._drive_step`` in a power state with the shaft external, written out: the averager, the I2t
+    ``EposDrive._drive_step`` with the shaft external, written out: in a power state the averager, the I2t
     limit, the demand's clamp, the PI regulator with its anti-windup, the power stage, the winding's exact
-    step, the torque, the over-current compare, the I2t update. Python's ``min``/``max`` are spelled as they
+    step, the torque, the over-current compare, the I2t update; with the power stage off the averager, the
+    regulator's reset, the open winding and the I2t update. Python's ``min``/``max`` are spelled as they
     choose (the first argument unless the second is strictly smaller/larger).
     """
     for j in range(row.shape[0]):
@@ -58,6 +59,18 @@ def drive_current_tick(row: NDArray[np.float64], out: NDArray[np.float64]) -> bo
     out[_SAMPLE] = measured
     average = row[_AVERAGE]
     out[_AVERAGE] = average + (measured - average) * row[_AVG_COEF]
+    if row[_POWERED] == 0.0:
+        # The power stage off: no demand, the regulator reset, the I2t limit off, the winding open.
+        if row[_I2T_ACTIVE] != 0.0:
+            return False  # the limit switches off at this tick (a statusword bit)
+        out[_CLAMPED] = 0.0
+        out[_INTEGRATOR] = 0.0
+        out[_PI_SAT] = 0.0
+        out[_CURRENT] = 0.0
+        out[_TORQUE] = 0.0
+        square = measured * measured
+        out[_MEAN_SQUARE] = square + (row[_MEAN_SQUARE] - square) * row[_I2T_DECAY]
+        return True
     # I2tLimiter.limit_a
     cont = row[_CONT]
     peak = row[_PEAK]
@@ -161,6 +174,24 @@ def state6(state: NDArray[np.float64]) -> tuple[float, float, float, float, floa
 
 
 @kernel
+def held_state(
+    cpl: tuple[float, ...], state: NDArray[np.float64], u: tuple[float, float, float]
+) -> tuple[tuple[float, float, float, float, float, float], tuple[float, float, float]]:
+    """A held (clamped) mechanism's step: the state stays, the efforts of ``u`` go into the fixture.
+
+    ``CoSimulation._plant_step`` while clamped: no integration; the record's joint efforts are
+    ``Coupling.joint_torques_floats`` of the held torques at the (zero) joint speeds.
+    """
+    x = state6(state)
+    tau = (
+        joint_effort(cpl[0], cpl[1], cpl[2], cpl[3], u[0], x[3]),
+        joint_effort(cpl[4], cpl[5], cpl[6], cpl[7], u[1], x[4]),
+        joint_effort(cpl[8], cpl[9], cpl[10], cpl[11], u[2], x[5]),
+    )
+    return x, tau
+
+
+@kernel
 def commit3(
     maps: NDArray[np.float64],
     state: NDArray[np.float64],
@@ -208,7 +239,7 @@ def commit3(
 # state (15,), in and out: the plant state x (6), then the motor angles, speeds and accelerations of the last plant
 # step (CoSimulation._theta, _omega, _alpha); drv (3, QUIET_FIELDS), in and out: the drives' rows; scratch: work
 # space of drv's shape; rec (max_ticks, RECORD_WIDTH), out: a record row per tick run; max_ticks: the most ticks to
-# run; step_s, tick_s: the plant step and the tick in seconds (equal: one plant step per tick). Each returns the
+# run; clamped: the mechanism is held (no plant step, CoSimulation.clamp); step_s, tick_s: the plant step and the tick in seconds (equal: one plant step per tick). Each returns the
 # number of ticks it ran.
 
 
@@ -222,6 +253,7 @@ def rehab_quiet_ticks(
     scratch: NDArray[np.float64],
     rec: NDArray[np.float64],
     max_ticks: int,
+    clamped: bool,
     step_s: float,
     tick_s: float,
 ) -> int:
@@ -229,9 +261,12 @@ def rehab_quiet_ticks(
     ran = 0
     while ran < max_ticks and drives_tick3(drv, scratch):
         u = held_torques3(scratch)
-        status, x_new, tau = rehab_midpoint_step(prm, cpl, state6(state), u, step_s)
-        if status != OK:
-            break
+        if clamped:
+            x_new, tau = held_state(cpl, state, u)
+        else:
+            status, x_new, tau = rehab_midpoint_step(prm, cpl, state6(state), u, step_s)
+            if status != OK:
+                break
         commit3(maps, state, drv, scratch, rec, ran, x_new, u, tau, step_s, tick_s)
         ran += 1
     return ran
@@ -247,6 +282,7 @@ def delta_quiet_ticks(
     scratch: NDArray[np.float64],
     rec: NDArray[np.float64],
     max_ticks: int,
+    clamped: bool,
     step_s: float,
     tick_s: float,
 ) -> int:
@@ -254,9 +290,12 @@ def delta_quiet_ticks(
     ran = 0
     while ran < max_ticks and drives_tick3(drv, scratch):
         u = held_torques3(scratch)
-        status, x_new, tau = delta_midpoint_step(prm, cpl, state6(state), u, step_s)
-        if status != OK:
-            break
+        if clamped:
+            x_new, tau = held_state(cpl, state, u)
+        else:
+            status, x_new, tau = delta_midpoint_step(prm, cpl, state6(state), u, step_s)
+            if status != OK:
+                break
         commit3(maps, state, drv, scratch, rec, ran, x_new, u, tau, step_s, tick_s)
         ran += 1
     return ran

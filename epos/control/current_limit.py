@@ -47,6 +47,11 @@ class I2tLimiter:
         self.mean_square_a2 = 0.0
         self.active = False
 
+    @property
+    def decay(self) -> float:
+        """The per-sample decay :meth:`update` applies now (the one :meth:`limit_a` last cached; 0 before)."""
+        return self._decay
+
     def decay_for(self, tau_s: float) -> float:
         """The per-sample decay of the mean square for the time constant ``tau_s`` (cached as :meth:`limit_a`
         caches it: calling this first changes nothing that :meth:`limit_a` would not)."""

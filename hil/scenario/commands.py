@@ -124,6 +124,13 @@ class BrakeRelease:
     def next_deadline_us(self) -> int | None:
         return self.port.next_deadline_us()
 
+    @property
+    def quiet_group(self) -> Any:
+        """The port's co-simulation, so that the scheduler still runs its quiet ticks at once
+        (:meth:`hil.scheduler.Scheduler.run_quiet`): they need the mechanism released, and after the release
+        this wrapper has nothing left to do."""
+        return getattr(self.port, "quiet_group", None)
+
 
 def emulation_ports(machine: Machine) -> tuple[list[Any], BrakeRelease]:
     """The ports to serve, the last wrapped in a :class:`BrakeRelease`."""
@@ -162,7 +169,9 @@ def emulate(
             except KeyboardInterrupt:  # Ctrl-C: the machine stops where the last SYNC left it
                 stats = {"interrupted": True, "now_us": machine.cosim.now_us}
         else:
-            stats = dict(run_realtime(bus, ports, duration_s=duration_s, stop_event=stop_event))
+            # A lead of 1 ms: the co-simulation's quiet ticks (Scheduler.run_quiet) run in stretches of up to the
+            # lead, so a cycle's quiet ticks run as one compiled call; frames still end the wait at once.
+            stats = dict(run_realtime(bus, ports, duration_s=duration_s, stop_event=stop_event, batch_us=1000))
     except CoSimulationError as exc:
         # The mechanism left its workspace (or met a singularity): the machine cannot go on, and the drives
         # stop answering with it, as a real machine stops at a crash.

@@ -45,7 +45,8 @@ def test_the_kernel_columns_follow_the_drive_layout() -> None:
     }  # fmt: skip
     for constant, name in names.items():
         assert QUIET_LAYOUT[getattr(ck, constant)] == name, constant
-    assert QUIET_FIELDS == len(QUIET_LAYOUT) == 29
+    assert QUIET_FIELDS == len(QUIET_LAYOUT) == 30
+    assert QUIET_LAYOUT[ck._POWERED] == "powered"
 
 
 def test_the_recorded_hash_of_the_plant_kernels_is_current() -> None:
@@ -150,6 +151,39 @@ def test_one_quiet_tick_equals_the_drives_own(
     assert got == expected  # bit for bit
 
 
+@pytest.mark.parametrize("fn", KERNELS, ids=["compiled", "python"])
+@pytest.mark.parametrize("limit_on", [False, True])
+def test_a_quiet_tick_with_the_power_stage_off_equals_the_drives_own(fn, limit_on: bool) -> None:  # type: ignore[no-untyped-def]
+    # Booted, never enabled: Switch On Disabled, the winding open. The I2t decay is the one cached (none yet).
+    drive = EposDrive(1)
+    drive.attach_shaft(0.25, 0.0)
+    network = LockstepNetwork(Scheduler([drive]))
+    network.run_for(300)
+    network.disconnect()
+    drive.motor.current_a = 0.5  # left from before: it is measured once more, then the winding is open
+    drive.i2t.mean_square_a2 = 3.0
+    drive.i2t.active = limit_on
+    now = drive.next_deadline_us()
+    row = np.zeros(QUIET_FIELDS)
+    assert drive.begin_quiet_ticks(now, 1, row) == 1 and row[ck._POWERED] == 0.0
+    out = np.zeros_like(row)
+    ran = fn(row, out)
+    frames = drive.advance_to_port(now) + drive.finish_tick()
+    assert frames == []
+    if limit_on:
+        assert not ran and not drive.i2t.active  # the limit switched off at this tick: left to the drive
+        return
+    assert ran
+    got = tuple(out[[ck._CURRENT, ck._AVERAGE, ck._INTEGRATOR, ck._PI_SAT, ck._MEAN_SQUARE, ck._SAMPLE, ck._CLAMPED,
+                     ck._TORQUE]].tolist())  # fmt: skip
+    expected = (
+        drive.motor.current_a, drive.current_averager.current_a, drive.current_controller.integrator_v,
+        float(drive.current_controller.saturated), drive.i2t.mean_square_a2, drive.current_sample_a,
+        drive.current_demand_a, drive.motor_torque_nm,
+    )  # fmt: skip
+    assert got == expected
+
+
 def test_a_tick_that_trips_the_over_current_protection_is_left_to_the_drive() -> None:
     drive = _enabled_drive(DriveConfig(overcurrent_a=9.0))
     drive.store.write_checked(drive.store.entry(0x2030, 0), 8_000)
@@ -197,7 +231,7 @@ def _run(monkeypatch: pytest.MonkeyPatch, name: str, quiet: bool | str, seconds:
         if quiet == "python":
             plan = cosim._make_quiet_plan()
             assert plan
-            cosim._quiet_plan = (plan[0].py_func, *plan[1:])
+            cosim._quiet_plan = (getattr(plan[0], "py_func", plan[0]), *plan[1:])
         inner = cosim.run_quiet_ticks
 
         def counting(now_us: int, max_ticks: int) -> int:
