@@ -319,6 +319,7 @@ class EposDrive:
         self._external_shaft = False
         self._shaft_torque_nm = 0.0  # external shaft: mean k_t i over the last tick
         self._quiet_key: tuple[object, ...] | None = None  # begin_quiet_ticks: the constants last written, and where
+        self._quiet_row: object = None
         self._port_tick_us: int | None = None  # a tick paused at the mechanical port (advance_to_port)
         # Digital inputs and the free shaft's end stops (DriveConfig.switches).
         layout = self.config.switches
@@ -821,9 +822,10 @@ class EposDrive:
         decay = i2t.decay_for(self._thermal_time_constant_s) if powered else i2t.decay
         kp, ki_t = controller.sample_gains
         # The constants (columns 1-14) change with the store, the supply or the I2t decay only: written again into
-        # the same row only then (the caller hands each drive its own row each time; the loop copies them along).
-        key = (id(row), self._tick_revision, supply_v, decay, kp, ki_t)
-        if key != self._quiet_key:
+        # the same row object only then (the caller hands each drive its own row each time, and the loop copies
+        # them along). The row is held, so that its identity cannot pass to another object.
+        key = (self._tick_revision, supply_v, decay, kp, ki_t)
+        if row is not self._quiet_row or key != self._quiet_key:
             row[1:15] = (
                 self._peak_current_a,
                 self._continuous_current_a,
@@ -837,6 +839,7 @@ class EposDrive:
                 CurrentAverager.COEFFICIENT,
             )
             self._quiet_key = key
+            self._quiet_row = row
         row[0] = demand_a
         row[15:] = (
             motor.current_a,

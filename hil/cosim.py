@@ -736,6 +736,7 @@ class CoSimulation:
         #: Whether :meth:`run_quiet_ticks` may run: ``None`` (default) when the kernels are compiled, ``True`` or
         #: ``False`` to force it (set before the first tick; the tests compare both ways).
         self.quiet_ticks: bool | None = None
+        self._quiet_rows: list[Any] = []
         # Built (and compiled, or loaded from numba's cache) now, not at the first quiet tick: a real-time run
         # must not stall there.
         self._quiet_plan: tuple[Any, ...] | tuple[()] | None = self._make_quiet_plan()
@@ -925,9 +926,13 @@ class CoSimulation:
         if self.external_force is not None or self._ticks_in_step != 0 or any(self._frames):
             return 0
         loop, prm, cpl, maps, state, drv, scratch = plan
+        rows = self._quiet_rows
+        if not rows or rows[0].base is not drv:
+            # One view per drive, kept: a drive writes its constants into a row only when the row object changes.
+            rows = self._quiet_rows = [drv[i] for i in range(len(self.drives))]
         ticks = max_ticks
-        for i, drive in enumerate(self.drives):
-            ticks = drive.begin_quiet_ticks(now_us, ticks, drv[i])  # type: ignore[attr-defined]
+        for drive, row in zip(self.drives, rows):
+            ticks = drive.begin_quiet_ticks(now_us, ticks, row)  # type: ignore[attr-defined]
             if ticks <= 0:
                 return 0
         n = self._n
