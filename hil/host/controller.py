@@ -528,6 +528,11 @@ class CyclicController:
         measured speed alone.
     stop_on_fault : bool
         Raise :class:`ControllerError` when a drive's statusword leaves Operation Enabled.
+    max_missing_cycles : int or None, default 50
+        Raise :class:`ControllerError` (and stop the drives, as for any error of :meth:`run`) when a drive's
+        synchronous TxPDOs have not arrived in this many consecutive cycles: the law has been computing on its
+        last positions for that long. ``None``: never. A TxPDO lost now and then (counted in
+        ``missing_pdos``) does not trip it.
     clock, sleep : callable, optional
         Real bus only: the wall clock (s) and the sleep used to pace the loop.
 
@@ -557,6 +562,7 @@ class CyclicController:
         velocity_window: int = 1,
         rest_speed: float | Sequence[float] | None = None,
         stop_on_fault: bool = True,
+        max_missing_cycles: int | None = 50,
         clock: Callable[[], float] | None = None,
         sleep: Callable[[float], None] | None = None,
     ) -> None:
@@ -603,6 +609,12 @@ class CyclicController:
         self.current_limits_ma = None if limits is None else limits.astype(np.int64)
         self.tx_timeout_s = 0.5 * period_us * 1e-6 if tx_timeout_s is None else float(tx_timeout_s)
         self.stop_on_fault = stop_on_fault
+        if max_missing_cycles is not None and (
+            isinstance(max_missing_cycles, bool) or not isinstance(max_missing_cycles, int) or max_missing_cycles < 1
+        ):
+            raise ValueError(f"max_missing_cycles must be a whole number of cycles >= 1 or None, got {max_missing_cycles!r}")
+        self.max_missing_cycles = max_missing_cycles
+        self._missing_run = [0] * n  # per drive: consecutive cycles with a synchronous TxPDO missing
         if isinstance(velocity_window, bool) or not isinstance(velocity_window, int) or velocity_window < 1:
             raise ValueError(f"velocity_window must be a whole number of cycles >= 1, got {velocity_window!r}")
         self.velocity_window = velocity_window
@@ -766,6 +778,7 @@ class CyclicController:
         self.law.reset()
         self.cycle = 0
         self._positions = []
+        self._missing_run = [0] * len(self.nodes)
         if isinstance(self._pacer, _Lockstep):
             self._pacer.start_us = None
         else:
@@ -819,6 +832,8 @@ class CyclicController:
             self._pacer.wait_for(lambda: all(received[i] > before[i] for i in expected), self.tx_timeout_s)
             with self._condition:
                 missing = sum([received[i] <= before[i] for i in expected])
+        if missing or any(self._missing_run):
+            self._watch_feedback(k, t_s, received, before)
         # 2. Joint state from the TxPDOs (the values canopen holds, each frame decoded once).
         statusword, position_qc, velocity_rpm, current_actual = zip(*[drive.read() for drive in self._pdos])
         if self.stop_on_fault:
@@ -868,6 +883,22 @@ class CyclicController:
         self.cycle = k + 1
         return (k, t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, q, qd, reference, out, tau,
                 tau_m, current_a, setpoint, clipped, missing, overrun)  # fmt: skip
+
+    def _watch_feedback(self, k: int, t_s: float, received: list[int], before: list[int]) -> None:
+        """Count each drive's consecutive cycles without its synchronous TxPDOs; raise at ``max_missing_cycles``."""
+        stride = self._stride
+        runs = self._missing_run
+        for j in range(len(runs)):
+            lost = any(received[j * stride + number] <= before[j * stride + number] for number in self._tx_sync_numbers)
+            runs[j] = runs[j] + 1 if lost else 0
+            limit = self.max_missing_cycles
+            if limit is not None and runs[j] >= limit:
+                node = self.nodes[j]
+                raise ControllerError(
+                    f"node {node.id}: no TxPDO in {runs[j]} consecutive cycles (cycle {k}, t = {t_s:.4f} s): the "
+                    "law has been running on the last positions; stopping",
+                    node_id=node.id,
+                )
 
     def _check_states(
         self, k: int, t_s: float, statusword: Sequence[int], received: list[int], before: list[int]

@@ -131,7 +131,7 @@ def make_controller(scenario: Scenario, host: HostSide, network: Any, nodes: Seq
         network, nodes, host.law, host.trajectory, host.coupling, period_us=scenario.host.period_us,
         motors=host.motor, layout=STANDARD_LAYOUTS[scenario.host.pdo_layout],
         current_limits_ma=scenario.host.current_limit_ma, velocity_window=scenario.host.velocity_window,
-        rest_speed=scenario.host.rest_speed, **pacing,
+        rest_speed=scenario.host.rest_speed, max_missing_cycles=scenario.host.missing_cycles, **pacing,
     )  # fmt: skip
 
 

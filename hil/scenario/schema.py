@@ -223,6 +223,8 @@ class HostSection:
     #: stops the run.
     current_limit_ma: int | None = None
     speed_limit_rpm: float | None = None
+    #: ``CyclicController.max_missing_cycles``: consecutive cycles without a drive's TxPDOs that stop the run.
+    missing_cycles: int = 50
     #: ``hil.host.epos2.STANDARD_LAYOUTS`` name of the cyclic PDO layout.
     pdo_layout: str = "current-mode-compact"
     #: Speeds from 0x606C (1) or from the positions of the last N SYNCs (``CyclicController.velocity_window``).
@@ -408,10 +410,11 @@ def _parse(tables: Mapping[str, Any], source: str, default_name: str) -> Scenari
     if current_limit is not None and (isinstance(current_limit, bool) or not isinstance(current_limit, int) or current_limit <= 0):
         raise ScenarioError(f"host.limits.current_ma must be a positive integer, got {current_limit!r}")
     speed_limit = limits.optional_number("speed_rpm", positive=True)
+    missing_cycles = limits.integer("missing_cycles", 50, minimum=1)
     limits.done()
     host = HostSection(
         law=law, period_us=period_us, gains=gain_values, model_scale=model_scale, friction_viscous=friction,
-        current_limit_ma=current_limit, speed_limit_rpm=speed_limit, pdo_layout=pdo_layout,
+        current_limit_ma=current_limit, speed_limit_rpm=speed_limit, missing_cycles=missing_cycles, pdo_layout=pdo_layout,
         velocity_window=velocity_window, rest_speed=rest_speed,
     )  # fmt: skip
     h.done()

@@ -104,3 +104,24 @@ def test_a_host_whose_bus_fails_mid_run_stops_and_reports_it(
     assert "the connection to the server was closed" in summary["error"]
     assert thread_errors == []  # canopen's receive thread ended quietly instead of dying with a traceback
     assert "the bus failed" in capsys.readouterr().out
+
+
+def test_a_drive_whose_txpdos_stop_arriving_stops_the_host() -> None:
+    # Every TxPDO1 of node 2 lost on the simulated bus: the law would run on that drive's last position for ever.
+    from hil.scenario.run import run_lockstep
+
+    lost = ["bus.faults.drop_probability=1.0", "bus.faults.affected_ids=[0x182]", "host.limits.missing_cycles=5"]
+    result = run_lockstep(load_scenario("rehab3", lost), duration_s=0.1)
+    assert result.error is not None and "node 2: no TxPDO in 5 consecutive cycles" in result.error
+    assert len(result.record) == 4  # the fifth cycle without it stopped the run before its law
+    assert list(result.record.missing_pdos) == [1, 1, 1, 1]
+
+
+def test_txpdos_lost_now_and_then_do_not_stop_the_host() -> None:
+    # A third of node 2's TxPDO1s lost (seeded): counted as missing, never 50 cycles in a row.
+    from hil.scenario.run import run_lockstep
+
+    some = ["bus.faults.drop_probability=0.33", "bus.faults.affected_ids=[0x182]"]
+    result = run_lockstep(load_scenario("rehab3", some), duration_s=0.1)
+    assert result.error is None
+    assert 10 < int(result.record.missing_pdos.sum()) < 60

@@ -62,6 +62,7 @@ def test_each_shipped_scenario_builds_its_machine_and_host(name: str) -> None:
         (lambda t: t["host"]["gains"].update(ki=[1.0, 1.0, 1.0]), r"unknown key\(s\) ki for law 'pd-computed-torque'"),
         (lambda t: t.setdefault("bus", {}).update(faults={"drop_probability": 2.0}), r"bus.faults: .*drop_probability"),
         (lambda t: t.setdefault("plant", {}).update(scale={"masses": -1.0}), r"plant.scale.masses must be > 0"),
+        (lambda t: t["host"].setdefault("limits", {}).update(missing_cycles=0), r"host.limits.missing_cycles"),
     ],
 )
 def test_bad_scenarios_are_refused_naming_the_key(change, message: str) -> None:  # type: ignore[no-untyped-def]

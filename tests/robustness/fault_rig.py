@@ -199,6 +199,10 @@ class Rig:
             period_us=PERIOD_US,
             motors=MotorParameters.maxon_148867(),
             layout=layout,
+            # The cases watch the drives' own reactions while the host goes on through a loss (a bus-off of
+            # 300 cycles, say): the host's missing-cycles stop would end them first. It has its own test
+            # (tests/integration/test_failures_reported.py).
+            max_missing_cycles=None,
         )
         self.controller = controller
         return controller
