@@ -808,13 +808,7 @@ class EposDrive:
         operational = self.nmt.state is _NMT_OPERATIONAL
         if not self.pdo.idle_through(operational, _QUIET_STABLE_OBJECTS):
             return 0
-        current_mode = self._mode_value == _CURRENT_MODE and state is _ST_OPERATION_ENABLED
-        if current_mode:
-            demand_a = self._current_set_value_a
-        elif state is _ST_MEASURE_INIT:
-            demand_a = 0.0
-        else:
-            demand_a = self.regulator_demand_a
+        demand_a, current_mode = self._current_demand(self._mode_value, state)
         motor = self.motor
         i2t = self.i2t
         controller = self.current_controller
@@ -1096,6 +1090,14 @@ class EposDrive:
         self._thermal_time_constant_s = hundred_ms_to_s(int(values(_OD_MOTOR_DATA, _SUB_THERMAL_TIME_CONSTANT)))
         self._tick_revision = revision
 
+    def _current_demand(self, mode: int, state: State402) -> tuple[float, bool]:
+        """The current loop's demand in a power state, before the limit, and whether current mode sets it."""
+        if mode == _CURRENT_MODE and state is _ST_OPERATION_ENABLED:
+            return self._current_set_value_a, True
+        if state is _ST_MEASURE_INIT:
+            return 0.0, False
+        return self.regulator_demand_a, False
+
     def _drive_step(self, now_us: int) -> None:
         """CiA 402 state machine and the 10 kHz current loop for one tick.
 
@@ -1137,13 +1139,7 @@ class EposDrive:
         self.current_sample_a = measured = motor.current_a
         self.current_averager.update(measured)
         if state in _POWER_STATES:
-            current_mode = mode == _CURRENT_MODE and state is _ST_OPERATION_ENABLED
-            if current_mode:
-                demand_a = self._current_set_value_a
-            elif state is _ST_MEASURE_INIT:
-                demand_a = 0.0
-            else:
-                demand_a = self.regulator_demand_a
+            demand_a, current_mode = self._current_demand(mode, state)
             limit_a = self.i2t.limit_a(self._peak_current_a, self._continuous_current_a, self._thermal_time_constant_s)
             self._current_limit_a = limit_a
             self.current_demand_a = demand_a = max(-limit_a, min(limit_a, demand_a))

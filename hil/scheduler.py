@@ -17,6 +17,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any, Final, NamedTuple, Protocol, TypeAlias, runtime_checkable
 
+from epos.drive import TICK_US
 from epos.frames import CanFrame
 
 __all__ = [
@@ -268,7 +269,7 @@ class Scheduler:
         if group is not None and (
             any(getattr(d, "quiet_group", None) is not group for d in self.drives)
             or len(self.drives) != len(group.ports)
-            or tick != 100
+            or tick != TICK_US
         ):
             group = None
         self._quiet_group: Any = group

@@ -379,13 +379,17 @@ class DeviceStateMachine:
         if last is not None and now_us < last:
             raise ValueError(f"time went backwards: {now_us} us after {last} us")
         self._now_us = now_us
+        return self._settled_until(now_us)
+
+    def _settled_until(self, last_us: int) -> bool:
+        """:meth:`advance` would change nothing at any time up to ``last_us`` (the time already taken)."""
         state = self._state
         if state in _UNSETTLED_STATES:
             return state is _ST_START
         if self._command_pending and state not in _DEFERRING_STATES:
             return False
         deadline = self._deadline_us
-        return deadline is None or deadline > now_us
+        return deadline is None or deadline > last_us
 
     def settled_through(self, now_us: int, last_us: int) -> bool:
         """Whether :meth:`settled` would say True at every time from ``now_us`` to ``last_us``, taking no time.
@@ -396,13 +400,7 @@ class DeviceStateMachine:
         last = self._now_us
         if last is not None and now_us < last:
             return False
-        state = self._state
-        if state in _UNSETTLED_STATES:
-            return state is _ST_START
-        if self._command_pending and state not in _DEFERRING_STATES:
-            return False
-        deadline = self._deadline_us
-        return deadline is None or deadline > last_us
+        return self._settled_until(last_us)
 
     def take_time(self, now_us: int) -> None:
         """Take the time ``now_us`` as :meth:`settled` does (after :meth:`settled_through` said True up to it).

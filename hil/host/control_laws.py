@@ -242,10 +242,10 @@ class JointFriction:
 
     def torque_floats(self, qd: Sequence[float]) -> list[float]:
         """:meth:`torque` on Python floats, bit for bit."""
-        return [v * x + c * _sign_float(x) for v, c, x in zip(self.viscous, self.coulomb, qd)]
+        return [v * x + c * sign_float(x) for v, c, x in zip(self.viscous, self.coulomb, qd)]
 
 
-def _sign_float(x: float) -> float:
+def sign_float(x: float) -> float:
     """``numpy.sign`` of one float: -1.0, 0.0 (for either zero) or 1.0, NaN for NaN."""
     if x > 0.0:
         return 1.0

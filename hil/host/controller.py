@@ -62,7 +62,7 @@ from canopen_dict.indices import MotorDataSub, ODIndex
 from canopen_dict.units import TAU, a_to_ma, lines_to_counts_per_turn
 from plant.transmission import Coupling
 
-from .control_laws import ControlLaw
+from .control_laws import ControlLaw, sign_float
 from .epos2 import (
     CURRENT_MODE_SYNC,
     DriveState,
@@ -419,15 +419,6 @@ def _sdo_read(node: canopen.RemoteNode, index: int, sub: int, what: str) -> int:
         return int(var.raw)
     except (SdoAbortedError, SdoCommunicationError, KeyError) as exc:
         raise Epos2Error(f"node {node.id}: cannot read 0x{index:04X}:{sub:02X} ({what}): {exc}", node_id=node.id) from exc
-
-
-def _sign(x: float) -> float:
-    """``numpy.sign`` of one float: -1.0, 0.0 (for either zero) or 1.0, NaN for NaN."""
-    if x > 0.0:
-        return 1.0
-    if x < 0.0:
-        return -1.0
-    return x if x != x else 0.0
 
 
 class _DrivePdos:
@@ -927,7 +918,7 @@ class CyclicController:
         assert self.rest_speed is not None
         n = len(qd)
         hold = np.asarray(self._gravity(q), dtype=float).tolist() if callable(self._gravity) else [0.0] * n
-        return [_sign(e - h) * r if abs(v) < r else v for e, h, r, v in zip(tau, hold, self.rest_speed.tolist(), qd)]
+        return [sign_float(e - h) * r if abs(v) < r else v for e, h, r, v in zip(tau, hold, self.rest_speed.tolist(), qd)]
 
     def _windowed_rpm(self, position_qc: list[int], sync_s: float) -> list[float]:
         """Motor speeds (rpm, as a float) from the positions of the last ``velocity_window`` SYNCs.

@@ -7,7 +7,6 @@ test talks to a real server on 127.0.0.1 with bounded receive timeouts.
 from __future__ import annotations
 
 import socket
-import time
 import uuid
 
 import can
@@ -18,8 +17,9 @@ from can_remote.websocket import BINARY, WebSocket  # type: ignore[import-untype
 from hil.bus import RemoteServerThread, open_bus
 from hil.bus.factory import _ServerProtocol, _ServerWebSocket
 
+from .test_serve import _recv_id
+
 BINARY_PROTOCOL = "can.binary+json.v1"
-WAIT_S = 5.0
 
 
 class RecordingSocket:
@@ -141,15 +141,6 @@ def test_server_protocol_writes_every_waiting_frame_at_once() -> None:
     assert len(sock.writes) == 1
     assert [m.arbitration_id for m in _decode(sock.writes[0])] == [0x181, 0x182, 0x183]
     assert bus.shut_down
-
-
-def _recv_id(bus: can.BusABC, can_id: int) -> can.Message:
-    deadline = time.monotonic() + WAIT_S
-    while (remaining := deadline - time.monotonic()) > 0:
-        msg = bus.recv(timeout=remaining)
-        if msg is not None and msg.arbitration_id == can_id:
-            return msg
-    raise AssertionError(f"no frame {can_id:#x} within {WAIT_S} s")
 
 
 @pytest.mark.parametrize("count", [1, 3, 100])
