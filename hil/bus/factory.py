@@ -31,8 +31,11 @@ from urllib.parse import urlsplit
 
 import can
 import can_remote  # type: ignore[import-untyped]
+import can_remote.protocol  # type: ignore[import-untyped]
 import can_remote.server  # type: ignore[import-untyped]
 import can_remote.websocket  # type: ignore[import-untyped]
+
+from hil.bus.virtual import VirtualBus
 
 __all__ = [
     "ACCEPTED_FORMS",
@@ -189,13 +192,8 @@ def open_bus(spec: str | BusSpec, *, bitrate: int = 1_000_000) -> can.BusABC:
     """
     parsed = parse_bus_spec(spec) if isinstance(spec, str) else spec
     if parsed.kind == "virtual":
-        return can.Bus(
-            interface="virtual",
-            channel=parsed.channel,
-            ignore_config=True,
-            preserve_timestamps=True,
-            receive_own_messages=False,
-        )
+        # python-can's virtual channel (its buses and ours see each other), with cheaper copies: hil.bus.virtual.
+        return VirtualBus(parsed.channel, receive_own_messages=False, preserve_timestamps=True)
     if parsed.kind == "socketcan":
         return can.Bus(interface="socketcan", channel=parsed.channel, ignore_config=True)
     if parsed.port == 0:
@@ -289,12 +287,41 @@ class _ServerWebSocket(can_remote.websocket.WebSocket):  # type: ignore[misc]
 
 
 class _ServerProtocol(can_remote.server.RemoteServerProtocol):  # type: ignore[misc]
-    """python-can-remote's per-client protocol, sending the CAN frames that have queued up in one write.
+    """python-can-remote's per-client protocol, on a :class:`hil.bus.virtual.VirtualBus`, sending the CAN frames
+    that have queued up in one write.
 
-    The library's sending thread takes one frame off the client's bus and writes it, then the next: three
-    TxPDOs answering a SYNC become three writes, each of which lets go of the interpreter lock to the
-    emulator loop. Here the thread takes every frame waiting (up to 64) and writes them together.
+    * The client's bus is this project's virtual bus on the server's channel (python-can's own deep-copies
+      every frame, some 24 us with the interpreter lock held, twice on the way from the host to the drives and
+      back). It honours the client's ``receive_own_messages`` and ``can_filters``; the server's configuration
+      (``channel``, ``preserve_timestamps``) wins over the client's, as in the library.
+    * The library's sending thread takes one frame off the client's bus and writes it, then the next: three
+      TxPDOs answering a SYNC become three writes, each of which lets go of the interpreter lock to the
+      emulator loop. Here the thread takes every frame waiting (up to 64) and writes them together.
     """
+
+    def __init__(self, config: dict[str, Any], websocket: _ServerWebSocket) -> None:
+        can_remote.protocol.RemoteProtocolBase.__init__(self, websocket)
+        event = self.recv()
+        if not isinstance(event, dict) or event.get("type") != "bus_request":
+            raise can_remote.server.RemoteServerError("the client did not start with a bus request")
+        merged = dict(event["payload"].get("config") or {})
+        merged.update(config)
+        self.config = merged
+        try:
+            self.bus = VirtualBus(
+                merged["channel"],
+                receive_own_messages=bool(merged.get("receive_own_messages", False)),
+                preserve_timestamps=bool(merged.get("preserve_timestamps", False)),
+                can_filters=merged.get("can_filters"),
+            )
+        except Exception as exc:
+            self.terminate(exc)
+            raise
+        logger.info("python-can-remote client on %s", self.bus.channel_info)
+        self.send_bus_response(self.bus.channel_info)
+        self.running = True
+        self._send_tasks: dict[int, Any] = {}
+        self._send_thread = threading.Thread(target=self._send_to_client, name="can-remote-sender", daemon=True)
 
     def _send_to_client(self) -> None:
         bus = self.bus
@@ -375,11 +402,10 @@ class _Server(can_remote.RemoteServer):  # type: ignore[misc]
 class RemoteServerThread:
     """A python-can-remote websocket server on a virtual channel, served from a daemon thread.
 
-    Each websocket client gets its own python-can bus built from the server's configuration merged over
-    the client's, here ``interface='virtual', channel=CHANNEL, preserve_timestamps=True,
-    ignore_config=True``. Remote clients therefore join the in-process virtual channel ``channel``, where
-    the emulated drives sit (``open_bus(f"virtual:{channel}")``), and see the drives' simulation-time
-    timestamps.
+    Each websocket client gets its own bus on the in-process virtual channel ``channel`` (a
+    :class:`hil.bus.virtual.VirtualBus`, which python-can's ``virtual`` buses of the same channel also see),
+    with ``preserve_timestamps=True``. Remote clients therefore meet the emulated drives there
+    (``open_bus(f"virtual:{channel}")``) and see the drives' simulation-time timestamps.
 
     Parameters
     ----------
@@ -466,10 +492,8 @@ class RemoteServerThread:
         self._server = _Server(
             self.host,
             self._requested_port,
-            interface="virtual",
-            channel=self.channel,
+            channel=self.channel,  # of a hil.bus.virtual.VirtualBus per client (_ServerProtocol)
             preserve_timestamps=True,
-            ignore_config=True,
         )
         self._thread = threading.Thread(target=self._serve, name=f"can-remote:{self.port}", daemon=True)
         self._thread.start()
