@@ -1,11 +1,13 @@
-"""Real time against an external host process over python-can-remote: 3 drives, 1 kHz SYNC from the host.
+"""Real time against an external host process over python-can-remote (or SocketCAN): 3 drives, 1 kHz SYNC.
 
 The emulator is the CLI in a subprocess, as a user starts it::
 
     python -m hil.cli emulate --nodes 1,2,3 --bus remote:ws://127.0.0.1:PORT/ --serve-remote --duration D
 
 (free shafts; the process hosts the python-can-remote server, bound to 127.0.0.1 only). This process is the
-host: a python canopen ``Network`` on ``interface='remote'``. It maps TxPDO1 of every drive to 0x6041 + 0x6064
+host: a python canopen ``Network`` on ``interface='remote'``. With ``--bus socketcan:vcan0`` both are on that
+SocketCAN interface instead (``emulate --bus socketcan:vcan0``, ``interface='socketcan'``): on this project's
+machines only inside the QEMU guest of ``run-in-vcan-vm.sh``, where Python runs 10-30 times slower. It maps TxPDO1 of every drive to 0x6041 + 0x6064
 (synchronous, the other TxPDOs off), starts the nodes, and then:
 
 1. runs an *empty* pacing loop for ``--seconds``: sleep to every 1 ms slot on ``time.perf_counter``, do
@@ -22,7 +24,7 @@ Everything is bounded: the emulator stops by itself after ``D = seconds * 2 + 30
 this script is done it sends it SIGINT, waits at most 10 s, then kills it by its pid. Only that process is
 stopped.
 
-Run: ``.venv/bin/python bench/realtime_remote.py [--seconds 60]``
+Run: ``.venv/bin/python bench/realtime_remote.py [--seconds 60] [--bus remote|socketcan:IFACE]``
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ from canopen_dict import eds_path
 
 NODES = (1, 2, 3)
 PERIOD_S = 1e-3
-START_TIMEOUT_S = 20.0
+START_TIMEOUT_S = 120.0  # the emulator starting (imports); far slower in the VM
 STOP_TIMEOUT_S = 10.0
 DRAIN_S = 0.5
 SUMMARY = re.compile(r"overruns (?P<overruns>\d+) \(max lateness (?P<late>[\d.]+) ms\)")
@@ -61,10 +63,9 @@ def free_port() -> int:
 class EmulatorProcess:
     """``python -m hil.cli emulate ...`` in a subprocess; stdout collected by a thread."""
 
-    def __init__(self, port: int, duration_s: float) -> None:
-        self.url = f"ws://127.0.0.1:{port}/"
+    def __init__(self, bus_args: list[str], duration_s: float) -> None:
         args = [sys.executable, "-m", "hil.cli", "emulate", "--nodes", ",".join(map(str, NODES)),
-                "--bus", f"remote:{self.url}", "--serve-remote", "--duration", f"{duration_s:g}"]
+                *bus_args, "--duration", f"{duration_s:g}"]
         self.lines: list[str] = []
         self._cond = threading.Condition()
         self.proc = subprocess.Popen(
@@ -130,17 +131,34 @@ def pace(seconds: float, action: object | None) -> tuple[list[float], int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=60.0, help="seconds of each loop (default 60)")
+    parser.add_argument(
+        "--bus", default="remote", metavar="remote|socketcan:IFACE",
+        help="remote (default): python-can-remote hosted by the emulator on 127.0.0.1; socketcan:IFACE: both "
+        "processes on that SocketCAN interface, e.g. socketcan:vcan0 (in the VM of run-in-vcan-vm.sh)",
+    )  # fmt: skip
     args = parser.parse_args()
     if not args.seconds > 0:
         parser.error("--seconds must be positive")
-    print(f"real time over python-can-remote, 3 drives, host SYNC at 1 kHz for {args.seconds} s; {machine()}")
-    emulator = EmulatorProcess(free_port(), 2 * args.seconds + 30.0)
+    if args.bus == "remote":
+        url = f"ws://127.0.0.1:{free_port()}/"
+        bus_args = ["--bus", f"remote:{url}", "--serve-remote"]
+        connect = {"interface": "remote", "channel": url}
+        transport = "python-can-remote"
+    elif args.bus.startswith("socketcan:") and len(args.bus) > len("socketcan:"):
+        iface = args.bus.partition(":")[2]
+        bus_args = ["--bus", args.bus]
+        connect = {"interface": "socketcan", "channel": iface}
+        transport = f"SocketCAN {iface}"
+    else:
+        parser.error(f"--bus must be remote or socketcan:IFACE, not {args.bus!r}")
+    print(f"real time over {transport}, 3 drives, host SYNC at 1 kHz for {args.seconds} s; {machine()}")
+    emulator = EmulatorProcess(bus_args, 2 * args.seconds + 30.0)
     network: canopen.Network | None = None
     try:
         emulator.wait_for("emulating", START_TIMEOUT_S)
         network = canopen.Network()
         network.NOTIFIER_CYCLE = 0.05  # bounds disconnect()
-        network.connect(interface="remote", channel=emulator.url, ignore_config=True)
+        network.connect(ignore_config=True, **connect)
         arrivals: dict[int, list[float]] = {n: [] for n in NODES}
         recording = threading.Event()
 
@@ -193,7 +211,7 @@ def main() -> None:
           f"{lost} unanswered; SYNC-to-last-TxPDO p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {worst:.3f} ms")
     print(f"  emulator: {emulator.lines[-1] if emulator.lines else '(no output)'}")
     print(result_line(
-        "realtime_remote", seconds=args.seconds, cycles=n, empty_missed=empty_missed, sync_missed=sync_missed,
+        "realtime_remote", bus=args.bus, seconds=args.seconds, cycles=n, empty_missed=empty_missed, sync_missed=sync_missed,
         reply_late=reply_late, lost=lost, latency_p50_ms=p50, latency_p99_ms=p99, latency_max_ms=worst,
         emulator_overruns=overruns,
     ))  # fmt: skip
