@@ -274,13 +274,18 @@ class _Trace:
         self.names = list(names)
         self.inputs = {name: _Sym(name, self.lines) for name in self.names}
 
-    def compile(self, name: str, outputs: Sequence[_C]) -> Any:
+    def source(self, name: str, outputs: Sequence[_C]) -> str:
+        """The traced function's text: ``def name(inputs): ...; return (outputs,)``."""
         body = "\n".join(self.lines) if self.lines else "    pass"
         ret = ", ".join(_Sym.text(o) for o in outputs)
-        source = f"def {name}({', '.join(self.names)}):\n{body}\n    return ({ret},)\n"
+        return f"def {name}({', '.join(self.names)}):\n{body}\n    return ({ret},)\n"
+
+    def compile(self, name: str, outputs: Sequence[_C]) -> tuple[Any, str]:
+        """The traced function, compiled, and its text (:meth:`source`)."""
+        source = self.source(name, outputs)
         namespace: dict[str, Any] = {}
         exec(compile(source, f"<RevoluteChain.{name}>", "exec"), namespace)  # noqa: S102 - our own generated code
-        return namespace[name]
+        return namespace[name], source
 
 
 class _Sym:
@@ -463,7 +468,7 @@ class RevoluteChain:
         x = full.inputs
         cs = [(x[f"c{i}"], x[f"s{i}"]) for i in range(n)]
         out = self._rnea_components(cs, [x[f"qd{i}"] for i in range(n)], [x[f"qdd{i}"] for i in range(n)], x["gs"], x["pl"])
-        self._rnea_code = full.compile("rnea", out)
+        self._rnea_code, self._rnea_source = full.compile("rnea", out)
         mass = _Trace(trig + ["pl"])
         x = mass.inputs
         cs = [(x[f"c{i}"], x[f"s{i}"]) for i in range(n)]
@@ -471,10 +476,10 @@ class RevoluteChain:
         for j in range(n):
             unit = [1.0 if k == j else 0.0 for k in range(n)]
             cols.extend(self._rnea_components(cs, [0.0] * n, unit, 0.0, x["pl"]))
-        self._mass_code = mass.compile("mass", cols)
+        self._mass_code, self._mass_source = mass.compile("mass", cols)
         pot = _Trace(trig + ["pl"])
         x = pot.inputs
-        self._potential_code = pot.compile("potential", [self._potential_components([(x[f"c{i}"], x[f"s{i}"]) for i in range(n)], x["pl"])])
+        self._potential_code, _ = pot.compile("potential", [self._potential_components([(x[f"c{i}"], x[f"s{i}"]) for i in range(n)], x["pl"])])
 
     def _potential_components(self, cs: Sequence[tuple[_C, _C]], payload_kg: _C) -> _C:
         """``V = g (sum_i m_i z_Gi + m_payload z_tool)`` from the frame recursion on components."""
@@ -1060,6 +1065,24 @@ class RrrArm(_RrrKinematics):
         h = chain._rnea_code(*trig, *qd, *([0.0] * n), 1.0, pl)
         mass = tuple(tuple(0.5 * (cols[j * n + i] + cols[i * n + j]) for j in range(n)) for i in range(n))
         return mass, tuple(h)
+
+    def coupled_midpoint_kernel(self) -> tuple[Any, tuple[float, ...]] | None:
+        """The compiled plant step of :class:`hil.cosim.CoSimulation` for this arm: ``(step, params)``.
+
+        ``step`` is built by :func:`plant.rrr_kernels.midpoint_kernel` from the chain's traced recursion (the
+        code :meth:`mass_and_bias_floats` runs), called as ``step(params, coupling_params, x, u, dt)``;
+        ``params`` are the joint offsets and the payload. ``None`` for a subclass that overrides
+        :meth:`mass_and_bias_floats`, or when the generated module cannot be written (the float path then
+        runs): see docs/cosim.md, "Compiled plant step".
+        """
+        if type(self).mass_and_bias_floats is not RrrArm.mass_and_bias_floats or self.chain.n != 3:
+            return None
+        from plant.rrr_kernels import midpoint_kernel
+
+        step = midpoint_kernel(self.chain._mass_source, self.chain._rnea_source)
+        if step is None:
+            return None
+        return step, (*(float(v) for v in self.chain._offsets), float(self.params.payload_kg))
 
     # -- batched ------------------------------------------------------------------------------------
 

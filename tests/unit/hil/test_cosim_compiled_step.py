@@ -74,9 +74,16 @@ def test_the_compiled_step_runs_for_the_platform_and_the_delta_with_the_midpoint
     assert _cosim()._kernel_step is not None and _cosim("delta")._kernel_step is not None
     assert _cosim(integrator="rk4")._kernel_step is None
     assert _cosim(integrator="semi-implicit-euler")._kernel_step is None
-    # a plant without a kernel, or a transmission without a float map
+    # the RRR arm's kernel is generated (tests/unit/hil/test_rrr_compiled_step.py); a subclass with its own terms,
+    # or a transmission without a float map, has none
     three_gears = Coupling([GearTransmission(10.0, name=f"q{i}") for i in range(3)])
-    assert not CoupledPlant(RrrArm(), three_gears, 1e-5).has_midpoint_kernel
+    assert CoupledPlant(RrrArm(), three_gears, 1e-5).has_midpoint_kernel
+
+    class Payload(RrrArm):
+        def mass_and_bias_floats(self, q, qd):  # type: ignore[no-untyped-def]
+            return super().mass_and_bias_floats(q, qd)
+
+    assert not CoupledPlant(Payload(), three_gears, 1e-5).has_midpoint_kernel
 
     class Belt(GearTransmission):  # not one of the built-in types: the coupling has no float map for it
         pass
