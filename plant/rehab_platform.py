@@ -47,7 +47,9 @@ The float arithmetic of the kinematics and dynamics (``_direct_floats``, ``_pose
 ``_reduce_actuated_floats``, ``mass_and_bias_floats``) lives in :mod:`plant.kernels`, compiled by numba unless
 ``EPOS_HIL_NO_JIT`` is set; the methods here turn its status codes into the exceptions and messages, and
 :meth:`RehabPlatform.coupled_midpoint_kernel` hands the co-simulation its compiled step (docs/cosim.md,
-"Compiled plant step").
+"Compiled plant step"). :meth:`RehabPlatform.task_terms_floats` gives a host's task-space law everything it
+needs per sample in one pass (:mod:`plant.platform_kernels`, then :meth:`~RehabPlatform.jacobian_dot`'s
+numpy and LAPACK products), with the bits of :meth:`~RehabPlatform.dynamics_terms` and ``jacobian_dot``.
 """
 
 from __future__ import annotations
@@ -65,7 +67,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.linalg import lapack
 
-from plant import kernels
+from plant import kernels, platform_kernels
 from plant.base import FloatRows, Matrix, Plant, SingularityError, Vector, WorkspaceError
 
 __all__ = [
@@ -361,11 +363,14 @@ class _Pose(NamedTuple):
 
 
 def _vector(values: ArrayLike, name: str, size: int = 3) -> Vector:
-    v = np.asarray(values, dtype=float)
+    if type(values) is np.ndarray and values.dtype == np.float64:
+        v = values  # what np.asarray would return
+    else:
+        v = np.asarray(values, dtype=float)
     if v.shape != (size,):
         raise ValueError(f"RehabPlatform: {name} must have shape ({size},), got {v.shape}")
-    # One reduction first: any NaN or inf makes the sum non-finite (an overflowing sum is then checked).
-    if not math.isfinite(float(v.sum())) and not np.isfinite(v).all():
+    # One sum first: any NaN or inf makes it non-finite (an overflowing sum is then checked element by element).
+    if not math.isfinite(sum(v.tolist())) and not np.isfinite(v).all():
         raise ValueError(f"RehabPlatform: {name} must be finite, got {v!r}")
     return v
 
@@ -690,26 +695,45 @@ class RehabPlatform(Plant):
             Units of ``J`` per second.
         """
         qv, qdv = _vector(q, "q"), _vector(qd, "qd")
-        pose = self._pose(qv)
-        jx, jt = self._jx(pose), self._jtheta(pose)
-        jac = -_solve(jx, jt, "J_x (eq. 17)")
-        xd, yd, zd = jac @ qdv
+        return self._jacobian_dot_at(self._pose(qv), qdv)
+
+    def _jacobian_dot_at(self, pose: _Pose, qdv: Vector) -> Matrix:
+        """:meth:`jacobian_dot` at a pose already evaluated (any ``full``: it uses the trigonometry alone)."""
         l1 = self._p.l1_m
+        jt11 = l1 * (pose.big_y1 * pose.s1 - pose.big_z * pose.c1)  # J_theta of eq. 18 (_jtheta)
+        jt22 = l1 * (pose.big_y2 * pose.s2 - pose.big_z * pose.c2)
+        return self._jacobian_dot_of(pose.v1[0], pose.kernel, jt11, jt22, qdv)
+
+    def _jacobian_dot_of(self, x: float, k: tuple[float, ...], jt11: float, jt22: float, qdv: Vector) -> Matrix:
+        """:meth:`jacobian_dot` from ``x*``, the pose's kernel floats ``k`` (:func:`plant.kernels.rehab_pose`) and
+        the diagonal of ``J_theta``.
+
+        The arrays, their values and layouts, and the LAPACK and matrix products are those :meth:`jacobian_dot`
+        has always used (the products' bits depend on them); only the scalars are Python floats (the same
+        arithmetic).
+        """
+        l1 = self._p.l1_m
+        c1, s1, c2, s2 = k[0], k[1], k[2], k[3]
+        v1y, v1z, v2y, v2z, big_y1, big_y2, big_z = k[14], k[15], k[16], k[17], k[18], k[19], k[20]
+        # J_x = [v_1; v_2; e_x] and the diagonal J_theta, given column by column: LAPACK takes them so (it sees
+        # the values; a row-major array would be copied into this order).
+        jx = np.array((x, x, 1.0, v1y, v2y, 0.0, v1z, v2z, 0.0)).reshape((3, 3), order="F")
+        jt = np.array((jt11, 0.0, 0.0, 0.0, jt22, 0.0, 0.0, 0.0, -1.0)).reshape((3, 3), order="F")
+        jac = -_solve(jx, jt, "J_x (eq. 17)")
+        xd, yd, zd = (jac @ qdv).tolist()
         t1d, t2d = float(qdv[0]), float(qdv[1])
+        # J_x_dot (eq. 20) row by row (row-major, as the product below has always had it) and the diagonal
+        # J_theta_dot (eq. 21).
         jx_dot = np.array(
-            [
-                (xd, yd + l1 * pose.s1 * t1d, zd - l1 * pose.c1 * t1d),  # eq. 20
-                (xd, yd + l1 * pose.s2 * t2d, zd - l1 * pose.c2 * t2d),
-                (0.0, 0.0, 0.0),
-            ]
-        )
-        jt_dot = np.diag(
-            [
-                l1 * (yd * pose.s1 + (pose.big_y1 * pose.c1 + pose.big_z * pose.s1) * t1d - zd * pose.c1),  # eq. 21
-                l1 * (yd * pose.s2 + (pose.big_y2 * pose.c2 + pose.big_z * pose.s2) * t2d - zd * pose.c2),
-                0.0,
-            ]
-        )
+            (xd, yd + l1 * s1 * t1d, zd - l1 * c1 * t1d, xd, yd + l1 * s2 * t2d, zd - l1 * c2 * t2d, 0.0, 0.0, 0.0)
+        ).reshape(3, 3)
+        jt_dot = np.array(
+            (
+                l1 * (yd * s1 + (big_y1 * c1 + big_z * s1) * t1d - zd * c1), 0.0, 0.0,
+                0.0, l1 * (yd * s2 + (big_y2 * c2 + big_z * s2) * t2d - zd * c2), 0.0,
+                0.0, 0.0, 0.0,
+            )
+        ).reshape(3, 3)  # fmt: skip
         return -_solve(jx, jx_dot @ jac + jt_dot, "J_x (eq. 17)")
 
     def task_velocity(self, q: Vector, qd: Vector) -> Vector:
@@ -884,14 +908,8 @@ class RehabPlatform(Plant):
         Returns ``(M, c, g, B)``: ``M`` as 3 rows; ``B`` as 14 rows in :data:`FULL_COORDINATES` order with
         columns ``(theta_1, theta_2, x*)`` if ``rows`` is true, else empty.
         """
-        prm = self._p
         s, k1 = self._s, self._k1
-        status, (m00, m01, m02, m11, m12, m22), cor, grav, r = kernels.rehab_reduce(
-            self._kernel_params, float(pose.v1[0]), pose.kernel, float(t1d), float(t2d), float(xd)
-        )
-        if status == kernels.REHAB_J_E_SINGULAR:
-            raise SingularityError("RehabPlatform: the rods are parallel in the y z plane (J_e of eq. 40 singular)")
-        mass: FloatRows = ((m00, m01, m02), (m01, m11, m12), (m02, m12, m22))
+        mass, cor, grav, r = self._reduce_kernel(pose, t1d, t2d, xd)
         if not rows:
             return mass, cor, grav, ()
         by0, by1, by2, bz0, bz1, bz2, kb, l3gcb, phi2, a10, a11, a12, a20, a21, a22 = r
@@ -914,6 +932,18 @@ class RehabPlatform(Plant):
             (a20, a21, a22),  # alpha_2
         )
         return mass, cor, grav, b
+
+    def _reduce_kernel(
+        self, pose: _Pose, t1d: float, t2d: float, xd: float
+    ) -> tuple[FloatRows, tuple[float, float, float], tuple[float, float, float], tuple[float, ...]]:
+        """:func:`plant.kernels.rehab_reduce` with its check raised: ``(M, c, g, r)``, ``M`` as 3 rows, ``r`` the
+        15 floats the rows of ``B`` are built from."""
+        status, (m00, m01, m02, m11, m12, m22), cor, grav, r = kernels.rehab_reduce(
+            self._kernel_params, float(pose.v1[0]), pose.kernel, float(t1d), float(t2d), float(xd)
+        )
+        if status == kernels.REHAB_J_E_SINGULAR:
+            raise SingularityError("RehabPlatform: the rods are parallel in the y z plane (J_e of eq. 40 singular)")
+        return ((m00, m01, m02), (m01, m11, m12), (m02, m12, m22)), cor, grav, r
 
     def _potential_gradient(self, pose: _Pose) -> Vector:
         """``dV/dq_full`` of eq. 50 (``-dL/dq_full`` of eq. 56 without the velocity term), in N or N m."""
@@ -970,6 +1000,59 @@ class RehabPlatform(Plant):
         value = (mass, coriolis, gravity, b[:3], pose.q_full[:3])  # rows 0-2 of B: x_p, y_p, z_p
         self._memo = (q_key, qdv.tobytes(), value)
         return value
+
+    def task_terms_floats(
+        self, q: Vector, qd: Vector
+    ) -> tuple[FloatRows, tuple[float, float, float], FloatRows, tuple[float, float, float], tuple[float, float, float]]:
+        """``M(q)``, ``c(q, qd) + g(q)``, ``J(q)``, ``X = FK(q)`` and ``J_dot(q, qd) qd`` from one pose, as floats.
+
+        What a task-space law evaluates per sample (``hil.host.control_laws``), in one pass instead of
+        :meth:`dynamics_terms` and :meth:`jacobian_dot` each finding the pose: the float part in one call of
+        :func:`plant.platform_kernels.rehab_task_terms`, then ``jacobian_dot``'s matrix products. ``M``, ``J``
+        (3 rows each), ``X`` and ``c + g`` (summed per element) are the values of :meth:`dynamics_terms`, and
+        ``J_dot qd`` is :meth:`jacobian_dot`'s rows times ``qd``, summed left to right: the same bits. Leaves
+        the memo of :meth:`dynamics_terms` as that call would.
+
+        Parameters
+        ----------
+        q, qd : array_like, shape (3,)
+            Joints (rad, rad, m) and rates (rad/s, rad/s, m/s).
+
+        Raises
+        ------
+        ValueError, WorkspaceError, SingularityError
+            As :meth:`dynamics_terms` and :meth:`jacobian_dot`, checked in that order.
+        """
+        qv, qdv = _vector(q, "q"), _vector(qd, "qd")
+        t1, t2, x = qv.tolist()
+        v0, v1, v2 = qdv.tolist()
+        status, m, cor, grav, yp, zp, b, k, jt11, jt22 = platform_kernels.rehab_task_terms(
+            self._kernel_params, t1, t2, x, v0, v1, v2
+        )
+        if status != kernels.OK:
+            return self._task_terms_floats_separately(qv, qdv)  # raises the failed check's exception
+        mass: FloatRows = ((m[0], m[1], m[2]), (m[1], m[3], m[4]), (m[2], m[4], m[5]))
+        jac: FloatRows = ((0.0, 0.0, 1.0), (b[0], b[1], b[2]), (b[3], b[4], b[5]))  # rows x_p, y_p, z_p of B
+        platform = (x, yp, zp)
+        self._memo = (qv.tobytes(), qdv.tobytes(), (mass, cor, grav, jac, platform))
+        (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = self._jacobian_dot_of(x, k, jt11, jt22, qdv).tolist()
+        jd_qd = (d00 * v0 + d01 * v1 + d02 * v2, d10 * v0 + d11 * v1 + d12 * v2, d20 * v0 + d21 * v1 + d22 * v2)
+        return mass, (cor[0] + grav[0], cor[1] + grav[1], cor[2] + grav[2]), jac, platform, jd_qd
+
+    def _task_terms_floats_separately(
+        self, qv: Vector, qdv: Vector
+    ) -> tuple[FloatRows, tuple[float, float, float], FloatRows, tuple[float, float, float], tuple[float, float, float]]:
+        """:meth:`task_terms_floats` by the float methods one after the other (they raise a failed check's error)."""
+        t1, t2, x = qv.tolist()
+        v0, v1, v2 = qdv.tolist()
+        pose = self._pose_floats(t1, t2, x, full=False)
+        mass, cor, grav, r = self._reduce_kernel(pose, v0, v1, v2)
+        jac: FloatRows = ((0.0, 0.0, 1.0), (r[0], r[1], r[2]), (r[3], r[4], r[5]))
+        platform = pose.q_full
+        self._memo = (qv.tobytes(), qdv.tobytes(), (mass, cor, grav, jac, platform))
+        (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = self._jacobian_dot_at(pose, qdv).tolist()
+        jd_qd = (d00 * v0 + d01 * v1 + d02 * v2, d10 * v0 + d11 * v1 + d12 * v2, d20 * v0 + d21 * v1 + d22 * v2)
+        return mass, (cor[0] + grav[0], cor[1] + grav[1], cor[2] + grav[2]), jac, platform, jd_qd
 
     def mass_and_bias_floats(self, q: Sequence[float], qd: Sequence[float]) -> tuple[FloatRows, tuple[float, ...]]:
         """``M(q)`` and ``c(q, qd) + g(q)`` on Python floats (:meth:`Plant.mass_and_bias_floats`), no validation.

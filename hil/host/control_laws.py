@@ -29,7 +29,8 @@ The laws (docs/control-laws.md gives the equations and the seeds' gains):
 
 The laws are numpy, except where a cyclic host pays for it every millisecond: the task-space laws evaluate a
 model without task-space dynamics of its own (``hil.cosim.CoupledPlant``, the rotors on the joints) on Python
-floats, from one evaluation of the plant's terms and its ``jacobian_dot`` (``fast=True``, the default; equal
+floats, from one evaluation of the plant's terms and its ``jacobian_dot`` (one pass,
+``RehabPlatform.task_terms_floats``, where the plant offers it: the same bits) (``fast=True``, the default; equal
 to the numpy evaluation through :func:`task_space_terms` to rounding, ``fast=False`` gives the latter), and
 :class:`PdComputedTorque` forms its ``u`` on floats (the same bits).
 """
@@ -425,6 +426,16 @@ class _TaskTermsFloats:
         # On the class, as task_space_terms looks: a wrapper that forwards unknown attributes to a plant must
         # not answer with that plant's terms.
         self._together: Any = target.dynamics_terms if callable(getattr(type(target), "dynamics_terms", None)) else None
+        # All five in one pass over the pose where the plant offers it (RehabPlatform.task_terms_floats: the bits
+        # of its dynamics_terms and jacobian_dot), unless a subclass overrides one of those two without it. (A
+        # rotors' wrapper forwards jacobian_dot to its plant, as hil.cosim.CoupledPlant does.)
+        self._one_pass: Any = None
+        cls = type(target)
+        owner = next((c for c in cls.__mro__ if "task_terms_floats" in vars(c)), None)
+        if owner is not None and all(
+            getattr(cls, name, None) is getattr(owner, name, None) for name in ("dynamics_terms", "jacobian_dot")
+        ):
+            self._one_pass = target.task_terms_floats
 
     def terms(self, q: Array, qd: Array) -> tuple[list[list[float]], list[float], list[list[float]], list[float]]:
         """``(M, c + g, J, X)``: rows of ``M`` and ``J``, the vectors ``c + g`` and ``X``."""
@@ -447,6 +458,24 @@ class _TaskTermsFloats:
         jac = np.asarray(model.jacobian(q), dtype=float).tolist()
         pose = np.asarray(model.forward_kinematics(q), dtype=float).tolist()
         return mass, [c + g for c, g in zip(coriolis, gravity)], jac, pose
+
+    def all_terms(self, q: Array, qd: Array) -> tuple[Any, Sequence[float], Any, Sequence[float], Sequence[float]]:
+        """``(M, c + g, J, X, Jd qd)``: :meth:`terms` and :meth:`jd_qd`, in one pass where the plant offers it."""
+        one_pass = self._one_pass
+        if one_pass is None:
+            mass, bias, jac, pose = self.terms(q, qd)
+            return mass, bias, jac, pose, self.jd_qd(q, qd, qd.tolist())
+        mass, bias, jac, pose, jd_qd = one_pass(q, qd)
+        reflected = self._reflected
+        if reflected is not None:  # M + J_r, every entry (as numpy's sum)
+            (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = mass
+            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = reflected
+            mass = (
+                (m00 + r00, m01 + r01, m02 + r02),
+                (m10 + r10, m11 + r11, m12 + r12),
+                (m20 + r20, m21 + r21, m22 + r22),
+            )
+        return mass, bias, jac, pose, jd_qd
 
     def jd_qd(self, q: Array, qd: Array, qd_floats: Sequence[float]) -> list[float]:
         """``Jd(q, qd) qd``."""
@@ -517,9 +546,8 @@ class _TaskSpaceLaw:
         if not (qv.shape == qdv.shape == (3,) and isinstance(rp, list) and isinstance(rv, list) and isinstance(ra, list)
                 and len(rp) == len(rv) == len(ra) == 3):  # fmt: skip
             return None
-        mass, bias, jac, x = floats.terms(qv, qdv)
+        mass, bias, jac, x, (a0, a1, a2) = floats.all_terms(qv, qdv)
         qdl = qdv.tolist()
-        a0, a1, a2 = floats.jd_qd(qv, qdv, qdl)
         v0, v1, v2 = qdl
         (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = jac
         xd = [j00 * v0 + j01 * v1 + j02 * v2, j10 * v0 + j11 * v1 + j12 * v2, j20 * v0 + j21 * v1 + j22 * v2]
@@ -755,14 +783,17 @@ class PdComputedTorque:
 
     def update(self, t_s: float, q: Array, qd: Array, reference: Reference) -> Array:
         """``Gamma`` (N m) for the measured ``q``, ``qd`` and the joint reference."""
-        qv, qdv = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+        qv = q if type(q) is np.ndarray and q.dtype == np.float64 else np.asarray(q, dtype=float)
+        qdv = qd if type(qd) is np.ndarray and qd.dtype == np.float64 else np.asarray(qd, dtype=float)
         n = self.n_joints
         pr, vr, ar = _floats(reference.position), _floats(reference.velocity), _floats(reference.acceleration)
-        if qv.shape == qdv.shape == (n,) and all(isinstance(v, list) and len(v) == n for v in (pr, vr, ar)):
+        if (qv.shape == qdv.shape == (n,) and type(pr) is list and type(vr) is list and type(ar) is list
+                and len(pr) == len(vr) == len(ar) == n):  # fmt: skip
             # pd_computed_torque's u on Python floats, element by element in its order (the same bits): on n = 3
             # numpy's overhead per operation costs several times the arithmetic.
-            kp = [self.kp] * n if isinstance(self.kp, float) else np.asarray(self.kp, dtype=float).tolist()
-            kd = [self.kd] * n if isinstance(self.kd, float) else np.asarray(self.kd, dtype=float).tolist()
+            kp, kd = self.kp, self.kd
+            kp = [kp] * n if isinstance(kp, float) else np.asarray(kp, dtype=float).tolist()
+            kd = [kd] * n if isinstance(kd, float) else np.asarray(kd, dtype=float).tolist()
             u = [
                 a + gd * (vd - v) + gp * (pd - p)
                 for a, gd, vd, v, gp, pd, p in zip(ar, kd, vr, qdv.tolist(), kp, pr, qv.tolist())

@@ -34,7 +34,8 @@ What it costs: the loop reads the TxPDO values from canopen's maps and writes th
 :class:`hil.host.epos2.PdoValues` (the maps' data, decoded and encoded as ``.raw`` does, without its search
 and logging), and does the conversion chain of steps 2, 4 and 5 on Python numbers, element by element as the
 numpy functions below do it (the same bits; numpy's overhead per call on three joints costs several times
-the arithmetic). canopen's own work stays what it is on a real bus: SYNC, ``PdoMap.on_message`` for every
+the arithmetic), the built-in transmissions through scalar maps of their own operations. canopen's own work
+stays what it is on a real bus: SYNC, ``PdoMap.on_message`` for every
 TxPDO, ``PdoMap.transmit`` for every RxPDO.
 
 The real-bus path is deliberately simple: the host produces the SYNC itself from a sleeping loop, so the
@@ -47,6 +48,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import operator
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -60,7 +62,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from canopen_dict.indices import MotorDataSub, ODIndex
 from canopen_dict.units import TAU, a_to_ma, lines_to_counts_per_turn
-from plant.transmission import Coupling
+from plant.transmission import Coupling, GearTransmission, LinearTransmission
 
 from .control_laws import ControlLaw, sign_float
 from .epos2 import (
@@ -98,6 +100,8 @@ IntArray = NDArray[np.int64]
 #: The controlword the RxPDO carries every cycle: Switch On + Enable Voltage + Quick Stop off + Enable Operation.
 CONTROLWORD_ENABLE = 0x000F
 _SECONDS_PER_MINUTE = 60.0
+_CONTROLWORD = int(ODIndex.CONTROLWORD)
+_CURRENT_SET_VALUE = int(ODIndex.CURRENT_MODE_SETTING_VALUE)
 
 
 class ControllerError(RuntimeError):
@@ -305,11 +309,13 @@ class _Rows:
         (k, t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, q, qd, reference, out, tau,
          tau_m, current_a, setpoint, clipped, missing, overrun) = cycle  # fmt: skip
         # Copies of what the law and the trajectory own (a law may reuse its output array); q and qd are ours.
+        law_output = out.tolist()
         self._pending.append((
             t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, q, qd,
             np.asarray(reference.position, dtype=float).tolist(), np.asarray(reference.velocity, dtype=float).tolist(),
-            np.asarray(reference.acceleration, dtype=float).tolist(), out.tolist(),
-            np.asarray(tau, dtype=float).tolist(), tau_m, current_a, setpoint, clipped, missing, overrun,
+            np.asarray(reference.acceleration, dtype=float).tolist(), law_output,
+            law_output if tau is out else np.asarray(tau, dtype=float).tolist(), tau_m, current_a, setpoint, clipped,
+            missing, overrun,
         ))  # fmt: skip
         if len(self._pending) >= _ROWS_PER_BLOCK:
             self._flush()
@@ -421,6 +427,29 @@ def _sdo_read(node: canopen.RemoteNode, index: int, sub: int, what: str) -> int:
         raise Epos2Error(f"node {node.id}: cannot read 0x{index:04X}:{sub:02X} ({what}): {exc}", node_id=node.id) from exc
 
 
+#: A transmission's scalar maps as the loop applies them: ``(gear, a, b, offset, efficiency)`` with the joint
+#: position ``a theta / b + offset`` and speed ``a omega / b`` of a gear (``a`` its sign, ``b`` its ratio), ``a
+#: theta + offset`` and ``a omega`` of a screw (``a`` its lead), and the ideal motor torque of an effort ``e``
+#: ``a e / b`` or ``a e``; None for another transmission, whose methods are called.
+_TransmissionMap = tuple[bool, float, float, float, float]
+
+
+def _transmission_map(transmission: Any) -> _TransmissionMap | None:
+    """The loop's scalar maps of one transmission: the operations of its own methods, in their order.
+
+    ``GearTransmission.joint_position`` is ``sign * theta / ratio + offset_rad``, ``joint_velocity``
+    ``sign * omega / ratio`` and ``motor_torque_for`` starts from ``sign * tau / ratio``;
+    ``LinearTransmission``'s use ``lead_m_per_rad`` (a property of the frozen fields, computed here once) as
+    ``lead * theta + offset_m``, ``lead * omega`` and ``lead * force``. Both are frozen: the maps cannot go
+    stale. Any other type (a subclass included) keeps its methods.
+    """
+    if type(transmission) is GearTransmission:
+        return (True, transmission.sign, transmission.ratio, transmission.offset_rad, transmission.efficiency)
+    if type(transmission) is LinearTransmission:
+        return (False, transmission.lead_m_per_rad, 1.0, transmission.offset_m, transmission.efficiency)
+    return None
+
+
 class _DrivePdos:
     """One drive's canopen PDO maps as the loop uses them, through :class:`hil.host.epos2.PdoValues`.
 
@@ -454,6 +483,11 @@ class _DrivePdos:
                 which = list(tx_numbers).index(of)
                 order.append((which, self._reads[which][1].index(index)))
         self._order = order
+        # read(): the TxPDOs' picked values concatenated (and a 0 for an object not mapped), then one pick.
+        starts = [sum(len(w) for _, w in self._reads[:i]) for i in range(len(self._reads))]
+        zero = sum(len(w) for _, w in self._reads)
+        positions = [zero if where is None else starts[where[0]] + where[1] for where in order]
+        self._pick = operator.itemgetter(*positions)
         rx = {number: PdoValues(node.rpdo[number]) for number in rx_numbers}
         self._control = rx[rx_control] if rx_control is not None else None
         self._current = rx[rx_current]
@@ -461,14 +495,19 @@ class _DrivePdos:
 
     def read(self) -> list[int]:
         """``[statusword, position_qc, velocity_rpm, current_ma]`` of the last TxPDOs received."""
-        frames = [values.read(*wanted) for values, wanted in self._reads]
-        return [0 if where is None else frames[where[0]][where[1]] for where in self._order]
+        picked: tuple[int, ...] = ()
+        for values, wanted in self._reads:
+            picked += values.read(*wanted)  # type: ignore[assignment]
+        return list(self._pick(picked + (0,)))
 
     def send(self, current_ma: int) -> None:
         """Controlword 0x000F and ``current_ma`` into the RxPDOs, then transmit them."""
-        if self._control is not None:
-            self._control.write(ODIndex.CONTROLWORD, CONTROLWORD_ENABLE)
-        self._current.write(ODIndex.CURRENT_MODE_SETTING_VALUE, current_ma)
+        if self._control is self._current:  # one RxPDO holds both (the standard layouts)
+            self._current.write_values(((_CONTROLWORD, CONTROLWORD_ENABLE), (_CURRENT_SET_VALUE, current_ma)))
+        else:
+            if self._control is not None:
+                self._control.write(_CONTROLWORD, CONTROLWORD_ENABLE)
+            self._current.write(_CURRENT_SET_VALUE, current_ma)
         for pdo_map in self._rx_maps:
             pdo_map.transmit()
 
@@ -615,6 +654,7 @@ class CyclicController:
         self._positions: list[tuple[float, list[int]]] = []
         self._speed_rpm = [0.0] * n  # motor_speed_rpm
         self._transmissions = coupling.transmissions
+        self._maps = [_transmission_map(t) for t in self._transmissions]
         self.home_qc = np.zeros(n, dtype=np.int64)
         self.home_angle_rad = np.zeros(n)
         # Where the layout puts what the loop reads and writes.
@@ -834,16 +874,26 @@ class CyclicController:
         else:
             speeds_rpm = velocity_rpm
         # theta_m = 2 pi (qc - qc_0) / cpt + theta_0, omega_m = 2 pi rpm / 60, then the transmissions.
+        # The transmissions' own operations through their maps (_transmission_map): the same bits.
         q_list, qd_list, speeds = [], [], []
-        for t, p, p0, c, a0, v in zip(
-            self._transmissions, position_qc, np.asarray(self.home_qc, dtype=np.int64).tolist(),
+        for fmap, t, p, p0, c, a0, v in zip(
+            self._maps, self._transmissions, position_qc, np.asarray(self.home_qc, dtype=np.int64).tolist(),
             np.asarray(self.counts_per_turn, dtype=float).tolist(), np.asarray(self.home_angle_rad, dtype=float).tolist(),
             speeds_rpm,
         ):  # fmt: skip
             v = float(v)
             speeds.append(v)
-            q_list.append(t.joint_position((p - p0) * TAU / c + a0))
-            qd_list.append(t.joint_velocity(v * TAU / _SECONDS_PER_MINUTE))
+            angle = (p - p0) * TAU / c + a0
+            omega = v * TAU / _SECONDS_PER_MINUTE
+            if fmap is None:
+                q_list.append(t.joint_position(angle))
+                qd_list.append(t.joint_velocity(omega))
+            elif fmap[0]:
+                q_list.append(fmap[1] * angle / fmap[2] + fmap[3])
+                qd_list.append(fmap[1] * omega / fmap[2])
+            else:
+                q_list.append(fmap[1] * angle + fmap[3])
+                qd_list.append(fmap[1] * omega)
         self._speed_rpm = speeds
         q, qd = np.array(q_list), np.array(qd_list)
         # 3. The law.
@@ -856,11 +906,17 @@ class CyclicController:
         # 4. Currents.
         qd_branch = qd_list if self.rest_speed is None else self._branch_speeds(q, tau_list, qd_list)
         tau_m, current_a, setpoint, clipped = [], [], [], []
-        for t, e, v, kt, limit in zip(
-            self._transmissions, tau_list, qd_branch, self.torque_constants_nm_a.tolist(),
+        for fmap, t, e, v, kt, limit in zip(
+            self._maps, self._transmissions, tau_list, qd_branch, self.torque_constants_nm_a.tolist(),
             np.asarray(self.current_limits_ma, dtype=np.int64).tolist(),
         ):  # fmt: skip
-            m = t.motor_torque_for(e, v)
+            if fmap is None:
+                m = t.motor_torque_for(e, v)
+            else:
+                gear, a, b, _, efficiency = fmap
+                ideal = a * e / b if gear else a * e
+                # the gear's efficiency by the power's direction (plant.transmission's _motor_from_effort)
+                m = efficiency * ideal if ((e > 0.0) - (e < 0.0)) * ((v > 0.0) - (v < 0.0)) < 0 else ideal / efficiency
             i = m / kt
             ma = a_to_ma(i)
             tau_m.append(m)

@@ -1288,12 +1288,14 @@ class PdoValues:
         KeyError
             An object the map does not hold (as ``pdo_map[index]``).
         """
-        self._current()
+        pdo_map = self.pdo_map
+        if pdo_map.map is not self._source or len(self._source) != self._count:  # _current(), inline: per frame
+            self._bind()
         frame = self._frame
         values = None
         if frame is not None:
             try:
-                values = frame.unpack_from(self.pdo_map.data)
+                values = frame.unpack_from(pdo_map.data)
             except (struct.error, TypeError):
                 pass  # a short frame: .raw raises canopen's error for it
         if not indices:
@@ -1326,22 +1328,61 @@ class PdoValues:
         KeyError
             An object the map does not hold.
         """
-        self._current()
+        pdo_map = self.pdo_map
+        if pdo_map.map is not self._source or len(self._source) != self._count:  # _current(), inline: per frame
+            self._bind()
         try:
             writer = self._writers[index]
         except KeyError:
-            raise KeyError(f"0x{index:04X} is not mapped in {self.pdo_map.name}") from None
+            raise KeyError(f"0x{index:04X} is not mapped in {pdo_map.name}") from None
         if writer is not None:
             packer, offset, low, high, real = writer
             if (type(value) is int or (real and type(value) is float)) and low <= value <= high:
                 try:
-                    packer.pack_into(self.pdo_map.data, offset, value)
+                    packer.pack_into(pdo_map.data, offset, value)
                 except (struct.error, TypeError):
                     pass  # out of the type's range, or no room: .raw raises canopen's error
                 else:
-                    self.pdo_map.update()
+                    pdo_map.update()
                     return
         self._variables[self._slots[index]].raw = value
+
+    def write_values(self, items: Sequence[tuple[int, int | float]]) -> None:
+        """:meth:`write` of each ``(index, value)`` in turn, with one ``pdo_map.update()`` after them.
+
+        (``.raw`` updates the map itself, for each value that goes through it.) A cyclic host writes the
+        controlword and the set value of one RxPDO together.
+
+        Raises
+        ------
+        KeyError
+            An object the map does not hold (the values before it are written).
+        """
+        pdo_map = self.pdo_map
+        if pdo_map.map is not self._source or len(self._source) != self._count:
+            self._bind()
+        writers = self._writers
+        packed = False
+        for index, value in items:
+            try:
+                writer = writers[index]
+            except KeyError:
+                if packed:
+                    pdo_map.update()
+                raise KeyError(f"0x{index:04X} is not mapped in {pdo_map.name}") from None
+            if writer is not None:
+                packer, offset, low, high, real = writer
+                if (type(value) is int or (real and type(value) is float)) and low <= value <= high:
+                    try:
+                        packer.pack_into(pdo_map.data, offset, value)
+                    except (struct.error, TypeError):
+                        pass  # out of the type's range, or no room: .raw raises canopen's error
+                    else:
+                        packed = True
+                        continue
+            self._variables[self._slots[index]].raw = value
+        if packed:
+            pdo_map.update()
 
 
 # -- parameter files --------------------------------------------------------------------------------

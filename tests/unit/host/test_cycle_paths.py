@@ -1,0 +1,197 @@
+"""The host cycle's shortcuts against what they replace, bit for bit (the bench digests must not move).
+
+- the task-space laws' one pass over the platform (``RehabPlatform.task_terms_floats``) against the same law
+  asking ``dynamics_terms`` and ``jacobian_dot`` one after the other;
+- the loop's scalar maps of the transmissions (``hil.host.controller._transmission_map``) against the
+  transmissions' own methods;
+- ``PdoValues.write_values`` against one ``write`` per value;
+- the lockstep network's frames against ``CanFrame``'s constructor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import struct
+
+import numpy as np
+import pytest
+from canopen.profiles.p402 import BaseNode402
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from canopen_dict import eds_path
+from canopen_dict.indices import ODIndex
+from epos import MotorParameters
+from epos.frames import CanFrame
+from hil.cosim import CoupledPlant, seed003_coupling
+from hil.host import control_laws as cl
+from hil.host.controller import _transmission_map
+from hil.host.epos2 import PdoValues
+from hil.host.lockstep import _make_frame
+from hil.host.trajectories import Reference
+from plant.rehab_platform import RehabPlatform
+from plant.transmission import GearTransmission, LinearTransmission
+
+MOTOR = MotorParameters.maxon_148867()
+PLATFORM = RehabPlatform()
+COUPLED = CoupledPlant(PLATFORM, seed003_coupling(), MOTOR.rotor_inertia_kg_m2, 2e-6)
+BOX = PLATFORM.params.workspace_box_m
+FRICTION = cl.JointFriction(viscous=(0.05, 0.04, 3.0), coulomb=(0.2, 0.1, 4.0))
+
+
+def _bits(values: object) -> bytes:
+    return np.ascontiguousarray(np.asarray(values, dtype=float)).tobytes()
+
+
+# -- the laws: one pass against the separate calls --------------------------------------------------------
+
+states = st.tuples(
+    st.tuples(*(st.floats(lo, hi) for lo, hi in BOX)),
+    st.tuples(st.floats(-2.0, 2.0) | st.just(0.0), st.floats(-2.0, 2.0), st.floats(-0.5, 0.5) | st.just(0.0)),
+    st.tuples(*(st.floats(lo - 0.05, hi + 0.05) for lo, hi in BOX)),
+    st.tuples(*(st.floats(-0.5, 0.5) for _ in range(3))),
+    st.tuples(*(st.floats(-3.0, 3.0) for _ in range(3))),
+    st.booleans(),
+)
+
+
+def _pair(law_type: type, friction: cl.JointFriction | None, **kwargs: object) -> tuple[object, object]:
+    one = law_type(COUPLED, friction=friction, **kwargs)
+    separate = law_type(COUPLED, friction=friction, **kwargs)
+    assert one._floats._one_pass is not None  # type: ignore[attr-defined]
+    separate._floats._one_pass = None  # type: ignore[attr-defined]
+    return one, separate
+
+
+@settings(max_examples=150, deadline=None)
+@given(drawn=states)
+def test_the_computed_torque_one_pass_gives_the_bits_of_the_separate_calls(drawn) -> None:  # type: ignore[no-untyped-def]
+    pose, qd, xd, xd_dot, xd_ddot, friction = drawn
+    q = PLATFORM.inverse_kinematics(np.array(pose))
+    reference = Reference(np.array(xd), np.array(xd_dot), np.array(xd_ddot))
+    one, separate = _pair(cl.ComputedTorqueIntegral, FRICTION if friction else None, gains=cl.SEED003_EQ98)
+    for _ in range(2):  # the second sample with the integral the first left
+        a, b = one.update(0.0, q, np.array(qd), reference), separate.update(0.0, q, np.array(qd), reference)
+        assert _bits(a) == _bits(b)
+        assert _bits(one.integral) == _bits(separate.integral)
+        for x, y in zip(one.last, separate.last):
+            assert _bits(x) == _bits(y)
+
+
+@settings(max_examples=60, deadline=None)
+@given(drawn=states)
+def test_the_impedance_one_pass_gives_the_bits_of_the_separate_calls(drawn) -> None:  # type: ignore[no-untyped-def]
+    pose, qd, xd, xd_dot, xd_ddot, friction = drawn
+    q = PLATFORM.inverse_kinematics(np.array(pose))
+    reference = Reference(np.array(xd), np.array(xd_dot), np.array(xd_ddot))
+    one, separate = _pair(cl.ImpedanceControl, FRICTION if friction else None)
+    assert _bits(one.update(0.0, q, np.array(qd), reference)) == _bits(separate.update(0.0, q, np.array(qd), reference))
+
+
+def test_a_plant_that_overrides_jacobian_dot_is_asked_separately() -> None:
+    class Stiff(RehabPlatform):
+        def jacobian_dot(self, q, qd):  # type: ignore[no-untyped-def]
+            return np.zeros((3, 3))
+
+    stiff = CoupledPlant(Stiff(), seed003_coupling(), MOTOR.rotor_inertia_kg_m2)
+    assert cl.ComputedTorqueIntegral(stiff)._floats._one_pass is None  # type: ignore[union-attr]
+    assert cl.ComputedTorqueIntegral(COUPLED)._floats._one_pass is not None  # type: ignore[union-attr]
+
+
+# -- the transmissions' maps ------------------------------------------------------------------------------
+
+TRANSMISSIONS = [
+    GearTransmission(43.0, 0.72, name="g"),
+    GearTransmission(43.0, 0.72, sign=-1, offset_rad=0.3, name="g-"),
+    GearTransmission(96.0, 1.0, name="ideal"),
+    LinearTransmission(0.12, 0.72, ratio=43.0, name="belt"),
+    LinearTransmission(0.005, 0.6, sign=-1, offset_m=-0.02, name="screw"),
+]
+values = st.floats(-1e3, 1e3, allow_nan=False) | st.sampled_from([0.0, -0.0, 1e-300, -1e-300])
+
+
+def _apply(fmap, angle: float, omega: float, effort: float, speed: float) -> tuple[float, float, float]:  # type: ignore[no-untyped-def]
+    # the controller's arithmetic (CyclicController._cycle, steps 2 and 4)
+    gear, a, b, offset, efficiency = fmap
+    if gear:
+        q, qd, ideal = a * angle / b + offset, a * omega / b, a * effort / b
+    else:
+        q, qd, ideal = a * angle + offset, a * omega, a * effort
+    m = efficiency * ideal if ((effort > 0.0) - (effort < 0.0)) * ((speed > 0.0) - (speed < 0.0)) < 0 else ideal / efficiency
+    return q, qd, m
+
+
+@settings(max_examples=300, deadline=None)
+@given(which=st.integers(0, len(TRANSMISSIONS) - 1), angle=values, omega=values, effort=values, speed=values)
+def test_the_loops_transmission_maps_are_the_methods_bit_for_bit(
+    which: int, angle: float, omega: float, effort: float, speed: float
+) -> None:
+    t = TRANSMISSIONS[which]
+    fmap = _transmission_map(t)
+    assert fmap is not None
+    expected = (t.joint_position(angle), t.joint_velocity(omega), t.motor_torque_for(effort, speed))
+    assert struct.pack("<3d", *_apply(fmap, angle, omega, effort, speed)) == struct.pack("<3d", *expected)
+
+
+def test_other_transmissions_keep_their_methods() -> None:
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Geared(GearTransmission):
+        pass
+
+    assert _transmission_map(Geared(10.0, 0.9, name="sub")) is None
+    assert _transmission_map(object()) is None
+
+
+# -- PdoValues.write_values -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("controlword", "current"),
+    [(0x000F, -120), (0x0006, 0), (0xFFFF, 32767), (0x000F, -32768), (0x000F, 40000), (0x000F, 2.5)],
+)
+def test_write_values_writes_what_one_write_per_value_writes(controlword: int, current: object) -> None:
+    maps = []
+    for _ in range(2):
+        node = BaseNode402(1, eds_path())
+        pdo_map = node.rpdo[1]
+        pdo_map.clear()
+        pdo_map.add_variable(ODIndex.CONTROLWORD, 0)
+        pdo_map.add_variable(ODIndex.CURRENT_MODE_SETTING_VALUE, 0)
+        maps.append(pdo_map)
+    one, each = PdoValues(maps[0]), PdoValues(maps[1])
+    outcomes = []
+    for action in (
+        lambda: one.write_values(((ODIndex.CONTROLWORD, controlword), (ODIndex.CURRENT_MODE_SETTING_VALUE, current))),
+        lambda: (each.write(ODIndex.CONTROLWORD, controlword), each.write(ODIndex.CURRENT_MODE_SETTING_VALUE, current)),
+    ):
+        try:
+            action()
+            outcomes.append(None)
+        except Exception as exc:  # canopen's own error for a value that does not fit: the same for both
+            outcomes.append((type(exc), str(exc)))
+    assert outcomes[0] == outcomes[1]
+    assert bytes(maps[0].data) == bytes(maps[1].data)
+
+
+def test_write_values_names_a_missing_object() -> None:
+    pdo_map = BaseNode402(1, eds_path()).rpdo[1]
+    pdo_map.clear()
+    pdo_map.add_variable(ODIndex.CONTROLWORD, 0)
+    values = PdoValues(pdo_map)
+    with pytest.raises(KeyError, match="0x2030 is not mapped"):
+        values.write_values(((ODIndex.CONTROLWORD, 0x000F), (ODIndex.CURRENT_MODE_SETTING_VALUE, 1)))
+    assert struct.unpack("<H", bytes(pdo_map.data)) == (0x000F,)
+
+
+# -- the lockstep network's frames ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("can_id", "data", "rtr", "t_us"), [(0x80, b"", False, 0), (0x201, b"\x0f\x00\x88\xff", False, 1200), (0x601, b"", True, 7)]
+)
+def test_the_networks_frames_are_canframes(can_id: int, data: bytes, rtr: bool, t_us: int) -> None:
+    made, built = _make_frame(can_id, data, rtr, t_us), CanFrame(can_id, data, rtr=rtr, timestamp_us=t_us)
+    assert type(made) is CanFrame and made == built and hash(made) == hash(built)
+    assert all(getattr(made, f.name) == getattr(built, f.name) for f in dataclasses.fields(CanFrame))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        made.can_id = 1  # type: ignore[misc]
