@@ -54,7 +54,14 @@ the heartbeat consumer and producer and EMCY are called only when they have a re
 a deadline due or a frame waiting; the PDO service keeps its identifier lookups, its synchronous and
 event-driven TPDO lists and each mapping's layout from the last configuration. Enum members and flag
 bits used on these paths are module constants (reading a member through its class, or IntFlag
-arithmetic, costs about a microsecond on Python 3.11).
+arithmetic, costs about a microsecond on Python 3.11). The frame path (in a host's cycle a SYNC, an
+RxPDO and the other drives' TxPDOs each millisecond): a frame on none of the fixed identifiers (NMT,
+error control, SDO) skips their checks with one set look-up, and one of no service of the drive is
+counted and dropped after the SYNC comparison; a PDO is packed or unpacked with one ``struct`` call
+(the bytes of ``int.to_bytes`` / ``int.from_bytes``; each field is still range-checked, validated and
+written in turn, a refused one dropped), its mapped values read through functions bound once per set of
+readers (``ObjectStore.value_getter``); the cached stored values are read in one call
+(``ObjectStore.stored_reader``) and converted again only when they changed (0x2030 alone when only it did).
 """
 
 from __future__ import annotations
@@ -149,6 +156,14 @@ _OD_MOTOR_DATA = int(ODIndex.MOTOR_DATA)
 _SUB_OUTPUT_CURRENT_LIMIT = int(MotorDataSub.OUTPUT_CURRENT_LIMIT)
 _SUB_CONTINUOUS_CURRENT_LIMIT = int(MotorDataSub.CONTINUOUS_CURRENT_LIMIT)
 _SUB_THERMAL_TIME_CONSTANT = int(MotorDataSub.THERMAL_TIME_CONSTANT_WINDING)
+_TICK_KEYS = (  # 0x2030 first: the one that changes with every current set value
+    (_OD_CURRENT_MODE_SETTING_VALUE, 0),
+    (_OD_MODES_OF_OPERATION, 0),
+    (_OD_COB_ID_SYNC, 0),
+    (_OD_MOTOR_DATA, _SUB_OUTPUT_CURRENT_LIMIT),
+    (_OD_MOTOR_DATA, _SUB_CONTINUOUS_CURRENT_LIMIT),
+    (_OD_MOTOR_DATA, _SUB_THERMAL_TIME_CONSTANT),
+)
 
 TICK_US = 100  # current-loop period (10 kHz), the drive's base tick
 SLOW_TICK_US = 1000  # velocity / position loops and measurements (1 kHz)
@@ -163,12 +178,26 @@ QUIET_LAYOUT: Final = (
     "sample_a", "clamped_demand_a", "limit_a", "torque_nm", "current_mode", "powered",
 )  # fmt: skip
 QUIET_FIELDS: Final = len(QUIET_LAYOUT)
+#: The row of a free-shaft drive's quiet ticks (:mod:`hil.free_quiet`): :data:`QUIET_LAYOUT` (whose winding-only
+#: columns ``el_*`` and ``torque_nm`` the free motor step does not use), then the free shaft's constants: the
+#: load torque, the 12 coefficients of ``DcMotor.step`` and the 4 of ``DcMotor.step_open_circuit`` in the order of
+#: ``DcMotor.step_coefficients`` / ``open_circuit_coefficients``, and the end stops (``has_stops`` 0 or 1, the
+#: lower and upper stop, -inf / +inf where there is none). The row's length tells the drive which layout it gets.
+FREE_QUIET_LAYOUT: Final = QUIET_LAYOUT + (
+    "load_torque_nm",
+    "p_ii", "p_iw", "g_iv", "g_il", "p_wi", "p_ww", "g_wv", "g_wl", "p_ti", "p_tw", "g_tv", "g_tl",
+    "oc_ww", "oc_wl", "oc_tw", "oc_tl",
+    "has_stops", "stop_low_rad", "stop_high_rad",
+)  # fmt: skip
+FREE_QUIET_FIELDS: Final = len(FREE_QUIET_LAYOUT)
 _Q_CURRENT, _Q_AVERAGE, _Q_INTEGRATOR, _Q_PI_SATURATED, _Q_PS_SATURATED, _Q_MEAN_SQUARE, _Q_I2T_ACTIVE = range(15, 22)
 _Q_OMEGA, _Q_ANGLE, _Q_SAMPLE, _Q_DEMAND, _Q_LIMIT, _Q_TORQUE, _Q_CURRENT_MODE, _Q_POWERED = range(22, 30)
+_Q_FREE_CONSTANTS = QUIET_FIELDS  # the first column of FREE_QUIET_LAYOUT's own
 # The objects an event-driven TPDO may map for a tick to count as quiet: the statusword, which changes inside
 # quiet ticks only with the I2t limit (the caller stops before that tick).
 _QUIET_STABLE_OBJECTS: Final = frozenset({(int(ODIndex.STATUSWORD), 0)})
 _SLOW_TICK_S = SLOW_TICK_US * 1e-6
+_LIMIT_BITS = NEGATIVE_LIMIT_BIT | POSITIVE_LIMIT_BIT
 _INT32_MASK = 0xFFFFFFFF
 _UINT32_OFF = 0xFFFFFFFF  # 0x6065 / 0x6067: this value switches the check off
 _FOLLOWING_ERROR = 0x8611
@@ -348,8 +377,14 @@ class EposDrive:
         self._next_tick_us = 0
         self._error_control_id = NMT_ERROR_CONTROL_BASE + node_id
         self._sdo_rx_id = SDO_RX_BASE + node_id
+        # The fixed identifiers `_dispatch` looks at first: NMT, every node's error control, our SDO requests.
+        self._control_ids = frozenset(
+            {NMT_COB_ID, self._sdo_rx_id, *range(NMT_ERROR_CONTROL_BASE + 1, NMT_ERROR_CONTROL_BASE + 128)}
+        )
         # Stored values the 10 kHz tick uses, cached per store revision (`_refresh_tick_parameters`).
         self._tick_revision = -1
+        self._read_tick_values = self.store.stored_reader(_TICK_KEYS)
+        self._tick_raw: tuple[int | bytes, ...] | None = None  # what they were derived from last
         self._mode_value = 0
         self._sync_can_id = 0
         self._current_set_value_a = 0.0
@@ -378,8 +413,7 @@ class EposDrive:
         store.add_reader(ODIndex.POSITION_DEMAND_VALUE, 0, self._position_demand_qc)
         store.add_reader(ODIndex.VELOCITY_DEMAND_VALUE, 0, self._velocity_demand_rpm)
         store.add_reader(ODIndex.FOLLOWING_ERROR_ACTUAL_VALUE, 0, self._following_error_qc)
-        store.add_listener(ODIndex.CONTROLWORD, lambda _sub, value: self.state_machine.write_controlword(int(value)))
-        store.add_listener(ODIndex.CONTROLWORD, lambda _sub, value: self._controlword_written(int(value)))
+        store.add_listener(ODIndex.CONTROLWORD, self._on_controlword)
         store.add_validator(ODIndex.MODES_OF_OPERATION, self._validate_mode)
         store.add_validator(ODIndex.MOTION_PROFILE_TYPE, self._validate_profile_type)
         for index in _GAIN_INDICES:
@@ -541,7 +575,7 @@ class EposDrive:
         self.velocity_meter.update(self.encoder.count(self.motor.angle_rad))
 
     def _mode(self) -> int:
-        return int(self.store.stored(ODIndex.MODES_OF_OPERATION))
+        return int(self.store.stored(_OD_MODES_OF_OPERATION))
 
     def _statusword(self) -> int:
         extra = _SW_INTERNAL_LIMIT_ACTIVE if self.i2t.active else 0
@@ -578,9 +612,14 @@ class EposDrive:
         """0x20F4 (INT16): position demand - position actual, in qc, saturated (0 outside the position modes)."""
         return max(-32768, min(32767, round_half_away(self.following_error_rad / self._rad_per_qc)))
 
-    def _controlword_written(self, value: int) -> None:
-        mode = self._mode()
-        accept = self.state_machine.operation_enabled and mode == _MODE_PROFILE_POSITION
+    def _on_controlword(self, _sub: int, value: int | bytes) -> None:
+        """0x6040 written: the state machine latches it, then the modes see it (one listener, in this order)."""
+        sm = self.state_machine
+        sm.write_controlword(int(value))
+        self._controlword_written(int(value), sm)
+
+    def _controlword_written(self, value: int, sm: DeviceStateMachine) -> None:
+        accept = sm.operation_enabled and int(self.store.stored(_OD_MODES_OF_OPERATION)) == _MODE_PROFILE_POSITION
         self.profile_position.controlword_written(value, accept=accept)
         self.homing.controlword_written(value)
         self.interpolated_position.controlword_written(value)
@@ -728,8 +767,10 @@ class EposDrive:
     def finish_tick(self) -> list[CanFrame]:
         """Complete the tick paused at the mechanical port (steps 7-8) and return its frames ([] if none)."""
         out: list[CanFrame] = []
-        if self._port_tick_us is not None:
-            self._finish_paused_tick(out)
+        tick_us = self._port_tick_us
+        if tick_us is not None:  # `_finish_paused_tick`, one call less on the co-simulation's path
+            self._port_tick_us = None
+            self._tick_from_port(tick_us, out)
         return out
 
     def _finish_paused_tick(self, out: list[CanFrame]) -> None:
@@ -743,11 +784,12 @@ class EposDrive:
     def begin_quiet_ticks(self, now_us: int, max_ticks: int, row: MutableSequence[float]) -> int:
         """How many ticks from ``now_us`` on are quiet for this drive, and its current loop's data in ``row``.
 
-        A quiet tick of an external-shaft drive is one in which nothing arrives and nothing is sent, the
-        state machine and the protocol services have nothing due, and no 1 kHz task runs: only the 10 kHz
-        current loop works, on a demand that stays constant (or, with the power stage off, the winding stays
-        open). :class:`hil.cosim.CoSimulation` runs such ticks
-        for all its drives and the plant in one compiled call; the arithmetic there repeats
+        A quiet tick is one in which nothing arrives and nothing is sent, the state machine and the protocol
+        services have nothing due, and no 1 kHz task runs: only the 10 kHz current loop works, on a demand that
+        stays constant (or, with the power stage off, the winding stays open). Such ticks are run elsewhere for
+        several drives at once: for external-shaft drives by :class:`hil.cosim.CoSimulation` with the plant, for
+        free-shaft drives by :class:`hil.free_quiet.FreeQuietGroup` (the motor's own :meth:`DcMotor.step
+        <epos.motor.DcMotor.step>` and end stops), each in one compiled call whose arithmetic repeats
         :meth:`_drive_step`'s bit for bit. The caller may run fewer ticks than returned (it stops before a
         tick that would trip the over-current protection or switch the I2t limit, whose statusword bit
         an event-driven TPDO may carry) and hands the row back to :meth:`end_quiet_ticks`.
@@ -758,16 +800,22 @@ class EposDrive:
             The next tick's time (``next_deadline_us()``).
         max_ticks : int
             The most ticks the caller will run.
-        row : mutable sequence of float, length :data:`QUIET_FIELDS`
-            Filled with the layout of :data:`QUIET_LAYOUT` when the result is positive.
+        row : mutable sequence of float
+            Its length selects the layout: :data:`QUIET_FIELDS` (:data:`QUIET_LAYOUT`) for an external shaft,
+            :data:`FREE_QUIET_FIELDS` (:data:`FREE_QUIET_LAYOUT`) for the drive's own free shaft; a drive whose
+            shaft is of the other kind returns 0. Filled with that layout when the result is positive.
 
         Returns
         -------
         int
-            0 if the tick at ``now_us`` is not quiet, else the number of quiet ticks, at most ``max_ticks``
-            and never reaching the next whole millisecond.
+            0 if the tick at ``now_us`` is not quiet (a whole millisecond never is: its tick runs the 1 kHz
+            tasks), else the number of quiet ticks, at most ``max_ticks`` and never reaching the next whole
+            millisecond.
         """
-        if not (self._external_shaft and self._booted and self._port_tick_us is None and self._next_tick_us == now_us):
+        free = len(row) == FREE_QUIET_FIELDS
+        if free is self._external_shaft or not (
+            self._booted and self._port_tick_us is None and self._next_tick_us == now_us
+        ) or now_us % SLOW_TICK_US == 0:  # a whole millisecond: the 1 kHz tasks run in that tick
             return 0
         if self._inbound or self.nmt.commands_pending or self._quick_stop_ramp is not None:
             return 0
@@ -777,6 +825,9 @@ class EposDrive:
         store = self.store
         if store.revision != self._tick_revision:
             return 0
+        load_nm = self.load_torque_nm
+        if free and type(load_nm) is not float and type(load_nm) is not int:
+            return 0  # e.g. a numpy scalar, whose arithmetic with floats may differ from float64's
         sm = self.state_machine
         state = sm.state
         if state in _RAMP_STATES:
@@ -815,10 +866,11 @@ class EposDrive:
         # Powered, the tick's limit_a caches the decay for the time constant first; off, update uses the cached.
         decay = i2t.decay_for(self._thermal_time_constant_s) if powered else i2t.decay
         kp, ki_t = controller.sample_gains
-        # The constants (columns 1-14) change with the store, the supply or the I2t decay only: written again into
-        # the same row object only then (the caller hands each drive its own row each time, and the loop copies
-        # them along). The row is held, so that its identity cannot pass to another object.
-        key = (self._tick_revision, supply_v, decay, kp, ki_t)
+        # The constants (columns 1-14, and a free shaft's from 30 on) change with the store, the supply, the I2t
+        # decay or the load torque only: written again into the same row object only then (the caller hands each
+        # drive its own row each time, and the loop copies them along). The row is held, so that its identity
+        # cannot pass to another object.
+        key = (self._tick_revision, supply_v, decay, kp, ki_t, load_nm)
         if row is not self._quiet_row or key != self._quiet_key:
             row[1:15] = (
                 self._peak_current_a,
@@ -832,10 +884,20 @@ class EposDrive:
                 self._overcurrent_a,
                 CurrentAverager.COEFFICIENT,
             )
+            if free:
+                stops = self._stops_rad
+                row[_Q_FREE_CONSTANTS:] = (
+                    load_nm,
+                    *motor.step_coefficients,
+                    *motor.open_circuit_coefficients,
+                    0.0 if stops is None else 1.0,
+                    -math.inf if stops is None else stops[0],
+                    math.inf if stops is None else stops[1],
+                )
             self._quiet_key = key
             self._quiet_row = row
         row[0] = demand_a
-        row[15:] = (
+        row[15:_Q_FREE_CONSTANTS] = (
             motor.current_a,
             self.current_averager.current_a,
             controller.integrator_v,
@@ -857,8 +919,11 @@ class EposDrive:
     def end_quiet_ticks(self, now_us: int, ticks: int, row: Sequence[float]) -> None:
         """Take back the state of ``ticks`` quiet ticks run from ``now_us`` on (:meth:`begin_quiet_ticks`).
 
-        Nothing happens for ``ticks == 0``. The shaft's angle and speed in ``row`` are those the external model
-        set after the last tick (as :meth:`set_shaft_state` would).
+        Nothing happens for ``ticks == 0``. ``row`` has the layout :meth:`begin_quiet_ticks` filled; only its
+        :data:`QUIET_LAYOUT` columns are read (a free shaft's row may stop there). The shaft's
+        angle and speed in it are, for an external shaft, those the external model set after the last tick (as
+        :meth:`set_shaft_state` would), for the free shaft those its own steps reached; a free shaft's
+        ``torque_nm`` column holds the value it was given (the free motor step does not use it).
         """
         if ticks <= 0:
             return
@@ -962,31 +1027,35 @@ class EposDrive:
             self.frames_ignored += 1
             return
         can_id = frame.can_id
-        if can_id == NMT_COB_ID:
-            if not frame.rtr:
-                self.nmt.receive(frame.data)
-                # Carried out at once, in arrival order: a PDO, SYNC or SDO request that follows
-                # an NMT command in the same tick sees the new state, as on the real bus; the SDO
-                # requests that came before it are answered first, in the state they came in.
-                commands = self.nmt.take_commands()
-                if commands and self.sdo.requests_pending:
-                    out.extend(self.sdo.process_requests(now_us, enabled=state is not _NMT_STOPPED))
-                for command in commands:
-                    self._nmt_command(command, now_us, out)
-            return
-        if can_id == self._error_control_id:
-            if frame.rtr:
-                self.guarding.receive_rtr()
-            return
-        if NMT_ERROR_CONTROL_BASE < can_id <= NMT_ERROR_CONTROL_BASE + 127:
-            if not frame.rtr and frame.data:
-                self.heartbeat_consumer.heartbeat_received(can_id - NMT_ERROR_CONTROL_BASE, now_us)
+        # Checked in this order: NMT, error control (own guarding RTR, others' heartbeats), SDO, SYNC, the PDOs.
+        # The first three have fixed identifiers (`_control_ids`): most frames (SYNC, PDOs, other nodes' PDOs)
+        # skip them with one look-up.
+        if can_id in self._control_ids:
+            if can_id == NMT_COB_ID:
+                if not frame.rtr:
+                    self.nmt.receive(frame.data)
+                    # Carried out at once, in arrival order: a PDO, SYNC or SDO request that follows
+                    # an NMT command in the same tick sees the new state, as on the real bus; the SDO
+                    # requests that came before it are answered first, in the state they came in.
+                    commands = self.nmt.take_commands()
+                    if commands and self.sdo.requests_pending:
+                        out.extend(self.sdo.process_requests(now_us, enabled=state is not _NMT_STOPPED))
+                    for command in commands:
+                        self._nmt_command(command, now_us, out)
+                return
+            if can_id == self._error_control_id:
+                if frame.rtr:
+                    self.guarding.receive_rtr()
+                return
+            if NMT_ERROR_CONTROL_BASE < can_id <= NMT_ERROR_CONTROL_BASE + 127:
+                if not frame.rtr and frame.data:
+                    self.heartbeat_consumer.heartbeat_received(can_id - NMT_ERROR_CONTROL_BASE, now_us)
+                return
+            # The SDO request identifier.
+            if state is not _NMT_STOPPED and not frame.rtr:
+                self.sdo.receive(frame)
             return
         if state is _NMT_STOPPED:
-            return
-        if can_id == self._sdo_rx_id:
-            if not frame.rtr:
-                self.sdo.receive(frame)
             return
         if self._tick_revision == self.store.revision:
             sync_id = self._sync_can_id
@@ -1001,7 +1070,7 @@ class EposDrive:
             elif state is _NMT_OPERATIONAL:
                 out.extend(self.pdo.on_sync(now_us))
             return
-        if state is _NMT_OPERATIONAL and self.pdo.handles(frame):
+        if state is _NMT_OPERATIONAL and can_id in self.pdo.can_ids:  # pdo.handles(frame), the flags checked above
             self.pdo.receive(frame)
             return
         self.frames_ignored += 1
@@ -1011,13 +1080,20 @@ class EposDrive:
         if not self._booted:
             self._boot(now_us, None, out)
 
-        # Frames due at this tick.
-        if self._inbound:
-            due = [f for f in self._inbound if f.timestamp_us <= now_us]
-            if due:
-                self._inbound = [f for f in self._inbound if f.timestamp_us > now_us]
-                for frame in due:
-                    self._dispatch(frame, now_us, out)
+        # Frames due at this tick, in arrival order (usually all of those latched).
+        inbound = self._inbound
+        if inbound:
+            for frame in inbound:
+                if frame.timestamp_us > now_us:
+                    due = [f for f in inbound if f.timestamp_us <= now_us]
+                    self._inbound = [f for f in inbound if f.timestamp_us > now_us]
+                    break
+            else:
+                due = inbound
+                self._inbound = []
+            dispatch = self._dispatch
+            for frame in due:
+                dispatch(frame, now_us, out)
 
         # The SDO server has work only with a request latched or a transfer open (its time-out).
         sdo = self.sdo
@@ -1081,13 +1157,19 @@ class EposDrive:
 
     def _refresh_tick_parameters(self, revision: int) -> None:
         """Re-read the stored values the 10 kHz tick uses (after any change of the store, ``store.revision``)."""
-        values = self.store.stored
-        self._mode_value = int(values(_OD_MODES_OF_OPERATION))
-        self._sync_can_id = int(values(_OD_COB_ID_SYNC)) & 0x7FF
-        self._current_set_value_a = ma_to_a(int(values(_OD_CURRENT_MODE_SETTING_VALUE)))
-        self._peak_current_a = ma_to_a(int(values(_OD_MOTOR_DATA, _SUB_OUTPUT_CURRENT_LIMIT)))
-        self._continuous_current_a = ma_to_a(int(values(_OD_MOTOR_DATA, _SUB_CONTINUOUS_CURRENT_LIMIT)))
-        self._thermal_time_constant_s = hundred_ms_to_s(int(values(_OD_MOTOR_DATA, _SUB_THERMAL_TIME_CONSTANT)))
+        raw = self._read_tick_values()
+        old = self._tick_raw
+        # The values derive from these alone: most changes of the store are elsewhere, or of 0x2030 only.
+        if raw != old:
+            if old is None or raw[1:] != old[1:]:
+                _, mode, sync, peak, continuous, thermal = raw
+                self._mode_value = int(mode)
+                self._sync_can_id = int(sync) & 0x7FF
+                self._peak_current_a = ma_to_a(int(peak))
+                self._continuous_current_a = ma_to_a(int(continuous))
+                self._thermal_time_constant_s = hundred_ms_to_s(int(thermal))
+            self._current_set_value_a = ma_to_a(int(raw[0]))
+            self._tick_raw = raw
         self._tick_revision = revision
 
     def _current_demand(self, mode: int, state: State402) -> tuple[float, bool]:
@@ -1139,10 +1221,22 @@ class EposDrive:
         self.current_sample_a = measured = motor.current_a
         self.current_averager.update(measured)
         if state in _POWER_STATES:
-            demand_a, current_mode = self._current_demand(mode, state)
+            # `_current_demand`, written out (this runs every tick).
+            current_mode = mode == _CURRENT_MODE and state is _ST_OPERATION_ENABLED
+            if current_mode:
+                demand_a = self._current_set_value_a
+            elif state is _ST_MEASURE_INIT:
+                demand_a = 0.0
+            else:
+                demand_a = self.regulator_demand_a
             limit_a = self.i2t.limit_a(self._peak_current_a, self._continuous_current_a, self._thermal_time_constant_s)
             self._current_limit_a = limit_a
-            self.current_demand_a = demand_a = max(-limit_a, min(limit_a, demand_a))
+            # max(-limit_a, min(limit_a, demand_a)), with the same comparisons
+            if not demand_a < limit_a:
+                demand_a = limit_a
+            if not demand_a > -limit_a:
+                demand_a = -limit_a
+            self.current_demand_a = demand_a
             if current_mode:
                 self.regulator_demand_a = demand_a  # held if a quick stop takes over
             power_stage = self.power_stage
@@ -1215,13 +1309,15 @@ class EposDrive:
         measured_rad_s = self.velocity_meter.qc_per_s * rad_per_qc
         self.position_actual_rad = position_rad
         inputs = self._digital_input_state() if self._inputs is not None else 0
-        if self.interpolated_position.active and not sm.operation_enabled:
+        state = sm.state
+        enabled = state is _ST_OPERATION_ENABLED  # sm.operation_enabled
+        if not enabled and self.interpolated_position.active:
             self.interpolated_position.deactivate()  # re-enabling is needed before a restart ([IPM])
-        if sm.state in _RAMP_STATES:
+        if state in _RAMP_STATES:
             self._running_mode = None
             self._quick_stop_step(position_rad, measured_rad_s)
             return
-        if not sm.operation_enabled:
+        if not enabled:
             if self._regulator is not None or self._running_mode is not None:
                 self._stop_regulators()
             self.position_demand_rad = position_rad
@@ -1232,7 +1328,7 @@ class EposDrive:
             mode = OperationMode(value)
         if mode is not self._running_mode:
             self._start_mode(mode, position_rad, measured_rad_s)
-        if inputs & (NEGATIVE_LIMIT_BIT | POSITIVE_LIMIT_BIT) != self._limit_switch_latched:
+        if inputs & _LIMIT_BITS != self._limit_switch_latched:
             self._check_limit_switches(inputs, mode)
         if mode in _POSITION_MODES:
             self._position_step(mode, position_rad, count, inputs)

@@ -16,7 +16,9 @@ drive's own unchecked access.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from functools import partial
+from operator import itemgetter
 
 from canopen_dict.spec import BYTE_TYPES, DataType, DictionarySpec, EntrySpec, Value
 
@@ -63,6 +65,8 @@ class ObjectStore:
         #: Counts every change of a stored value (checked or unchecked write, load, reset to defaults), so that
         #: a user may cache what it derives from stored values and recompute only when this has moved.
         self.revision = 0
+        #: Counts :meth:`add_reader` calls: a function from :meth:`value_getter` holds until this moves.
+        self.readers_revision = 0
         self._limits: dict[tuple[int, int], tuple[int, int]] = {}  # (min, max) of the entries written so far
         self.reset_to_defaults()
 
@@ -72,6 +76,7 @@ class ObjectStore:
         """Make ``reader()`` the source of the entry's value on every read."""
         self.spec.entry(index, subindex)  # KeyError for a typo, at construction time
         self._readers[(index, subindex)] = reader
+        self.readers_revision += 1
 
     def add_validator(self, index: int, validator: Validator) -> None:
         """Call ``validator(subindex, value)`` before a checked write to ``index`` is stored."""
@@ -109,6 +114,19 @@ class ObjectStore:
             return reader()
         return self._values[key]
 
+    def value_getter(self, index: int, subindex: int = 0) -> Callable[[], Value]:
+        """A function of no arguments that returns what ``get(index, subindex)`` returns at the time of the call.
+
+        It holds until the next :meth:`add_reader` (``readers_revision`` moves): a caller that keeps it checks that.
+        """
+        key = (index, subindex)
+        reader = self._readers.get(key)
+        if reader is not None:
+            return reader
+        if key not in self._values:
+            raise KeyError(key)
+        return partial(self._values.__getitem__, key)
+
     def set(self, index: int, subindex: int, value: Value) -> None:
         """Store a value without checks or listeners (the drive updating its own objects)."""
         assert (index, subindex) in self._values, f"0x{index:04X}:{subindex:02X} not in dictionary"
@@ -118,6 +136,17 @@ class ObjectStore:
     def stored(self, index: int, subindex: int = 0) -> Value:
         """The stored value, ignoring any reader."""
         return self._values[(index, subindex)]
+
+    def stored_reader(self, keys: Sequence[tuple[int, int]]) -> Callable[[], tuple[Value, ...]]:
+        """A function that returns the stored values of ``keys`` (at least two), as :meth:`stored` reads them.
+
+        For a caller that re-reads the same entries often: one call instead of one per entry.
+        """
+        if len(keys) < 2:
+            raise ValueError("stored_reader needs at least two keys")
+        for index, subindex in keys:
+            self.spec.entry(index, subindex)  # KeyError for a typo, at construction time
+        return partial(itemgetter(*keys), self._values)
 
     # -- checked access (SDO and PDO) -------------------------------------------------------
 
@@ -144,21 +173,28 @@ class ObjectStore:
 
     def write_checked(self, entry: EntrySpec, value: Value) -> None:
         """Range-check, validate, store and notify; raises :class:`SdoAbortError`."""
-        key = (entry.index, entry.subindex)
+        index = entry.index
+        subindex = entry.subindex
+        key = (index, subindex)
         if isinstance(value, int):
             limits = self._limits.get(key)
             if limits is None:  # EntrySpec computes its limits on every access: keep them
                 limits = self._limits[key] = (entry.min_value, entry.max_value)
-            if value > limits[1]:
+            low, high = limits
+            if value > high:
                 raise SdoAbortError(SdoAbort.VALUE_TOO_HIGH)
-            if value < limits[0]:
+            if value < low:
                 raise SdoAbortError(SdoAbort.VALUE_TOO_LOW)
-        for validator in self._validators.get(entry.index, ()):
-            validator(entry.subindex, value)
+        validators = self._validators.get(index)
+        if validators:
+            for validator in validators:
+                validator(subindex, value)
         self._values[key] = value
         self.revision += 1
-        for listener in self._listeners.get(entry.index, ()):
-            listener(entry.subindex, value)
+        listeners = self._listeners.get(index)
+        if listeners:
+            for listener in listeners:
+                listener(subindex, value)
 
     def pdo_write(self, entry: EntrySpec, data: bytes) -> bool:
         """Apply one field of a received PDO; returns ``False`` if it was refused.

@@ -554,9 +554,12 @@ class CoupledDrivePort:
         The drive's node ID.
     drive : ShaftDrive
         The drive.
+    receive : callable
+        ``receive(frame)`` hands a frame taken off the bus to the drive: the drive's own ``receive`` (bound once,
+        so that a frame costs no extra call on its way in).
     """
 
-    __slots__ = ("node_id", "drive", "_cosim", "_index")
+    __slots__ = ("node_id", "drive", "receive", "_cosim", "_index")
 
     @property
     def quiet_group(self) -> CoSimulation:
@@ -567,12 +570,9 @@ class CoupledDrivePort:
     def __init__(self, cosim: CoSimulation, index: int, drive: ShaftDrive) -> None:
         self.node_id = drive.node_id
         self.drive = drive
+        self.receive: Callable[[CanFrame], None] = drive.receive
         self._cosim = cosim
         self._index = index
-
-    def receive(self, frame: CanFrame) -> None:
-        """Hand a frame taken off the bus to the drive."""
-        self.drive.receive(frame)
 
     def advance(self, now_us: int) -> list[CanFrame]:
         """Run the coupled ticks up to ``now_us``; return this drive's frames, in order."""

@@ -13,9 +13,10 @@ all: the loop stops before a tick in which a drive's winding current would trip 
 its I2t limit would switch on or off (a statusword bit), or the plant step fails; the caller runs that tick the
 ordinary way, which reports it.
 
-numba caches a compiled function by its own file only: the plant kernels called from here are compiled into
-these, so a change of ``plant/kernels.py`` must be followed by a change of this file.
-:data:`PLANT_KERNELS_SHA256` is that file's hash, and a test fails when it is stale.
+numba caches a compiled function by its own file only: the plant kernels and the current loop's pieces
+(:mod:`hil.drive_kernels`) called from here are compiled into these, so a change of ``plant/kernels.py`` or
+``hil/drive_kernels.py`` must be followed by a change of this file. :data:`PLANT_KERNELS_SHA256` and
+:data:`DRIVE_KERNELS_SHA256` are those files' hashes, and a test fails when one is stale.
 """
 
 from __future__ import annotations
@@ -25,13 +26,17 @@ from typing import Final
 import numpy as np
 from numpy.typing import NDArray
 
+from hil.drive_kernels import i2t_update, loop_start, power_off, regulate
 from plant._jit import kernel
 from plant.kernels import OK, delta_midpoint_step, joint_effort, rehab_midpoint_step
 
-__all__ = ["PLANT_KERNELS_SHA256", "RECORD_WIDTH", "delta_quiet_ticks", "rehab_quiet_ticks"]
+__all__ = ["DRIVE_KERNELS_SHA256", "PLANT_KERNELS_SHA256", "RECORD_WIDTH", "delta_quiet_ticks", "rehab_quiet_ticks"]
 
 #: sha256 of plant/kernels.py as these kernels were last compiled against (see the module docstring).
 PLANT_KERNELS_SHA256: Final = "f4b2472ae785b795de0f1559a99c0806f88d9a7cbb04f4bbde6febe07415ac02"
+
+#: sha256 of hil/drive_kernels.py (the current loop compiled into these kernels), for the same reason.
+DRIVE_KERNELS_SHA256: Final = "f10ff34b056e5ea3c6bc48297fa928678982a13b429178790e7e3e190aa53843"
 
 #: One record row per tick: ``q`` (3), ``qd`` (3), the motor torques (3), the joint efforts (3).
 RECORD_WIDTH: Final = 12
@@ -48,81 +53,22 @@ def drive_current_tick(row: NDArray[np.float64], out: NDArray[np.float64]) -> bo
     """One tick of one drive's current loop from ``row`` into ``out`` (same layout); False: stop before it.
 
     ``EposDrive._drive_step`` with the shaft external, written out: in a power state the averager, the I2t
-    limit, the demand's clamp, the PI regulator with its anti-windup, the power stage, the winding's exact
-    step, the torque, the over-current compare, the I2t update; with the power stage off the averager, the
-    regulator's reset, the open winding and the I2t update. Python's ``min``/``max`` are spelled as they
-    choose (the first argument unless the second is strictly smaller/larger).
+    limit, the demand's clamp, the PI regulator with its anti-windup, the power stage
+    (:func:`hil.drive_kernels.regulate`), the winding's exact step, the torque, the over-current compare, the
+    I2t update; with the power stage off the averager, the regulator's reset, the open winding and the I2t update.
     """
-    for j in range(row.shape[0]):
-        out[j] = row[j]
-    measured = row[_CURRENT]
-    out[_SAMPLE] = measured
-    average = row[_AVERAGE]
-    out[_AVERAGE] = average + (measured - average) * row[_AVG_COEF]
+    measured = loop_start(row, out)
     if row[_POWERED] == 0.0:
         # The power stage off: no demand, the regulator reset, the I2t limit off, the winding open.
-        if row[_I2T_ACTIVE] != 0.0:
-            return False  # the limit switches off at this tick (a statusword bit)
-        out[_CLAMPED] = 0.0
-        out[_INTEGRATOR] = 0.0
-        out[_PI_SAT] = 0.0
+        if not power_off(row, out):
+            return False
         out[_CURRENT] = 0.0
         out[_TORQUE] = 0.0
-        square = measured * measured
-        out[_MEAN_SQUARE] = square + (row[_MEAN_SQUARE] - square) * row[_I2T_DECAY]
+        i2t_update(row, out, measured)
         return True
-    # I2tLimiter.limit_a
-    cont = row[_CONT]
-    peak = row[_PEAK]
-    mean_square = row[_MEAN_SQUARE]
-    active = cont < peak and mean_square >= cont * cont
-    if active != (row[_I2T_ACTIVE] != 0.0):
+    ok, terminal = regulate(row, out)
+    if not ok:
         return False
-    if active:
-        limit = peak if peak < cont else cont
-    else:
-        limit = peak
-    out[_LIMIT] = limit
-    demand = row[_DEMAND]
-    low = demand if demand < limit else limit
-    neg_limit = -limit
-    demand = low if low > neg_limit else neg_limit
-    out[_CLAMPED] = demand
-    # PiCurrentController.update and clamp_and_integrate
-    supply = row[_SUPPLY]
-    error = demand - measured
-    integrator = row[_INTEGRATOR]
-    unclamped = row[_KP] * error + integrator
-    if unclamped > supply:
-        voltage = supply
-        saturated = True
-        integrate = error < 0.0
-    elif unclamped < -supply:
-        voltage = -supply
-        saturated = True
-        integrate = error > 0.0
-    else:
-        voltage = unclamped
-        saturated = False
-        integrate = True
-    if integrate:
-        integrator += row[_KI_T] * error
-    if integrator > supply:
-        integrator = supply
-    elif integrator < -supply:
-        integrator = -supply
-    out[_INTEGRATOR] = integrator
-    out[_PI_SAT] = 1.0 if saturated else 0.0
-    # PowerStage.terminal_voltage (enabled)
-    if voltage >= supply:
-        terminal = supply
-        out[_PS_SAT] = 1.0
-    elif voltage <= -supply:
-        terminal = -supply
-        out[_PS_SAT] = 1.0
-    else:
-        terminal = voltage
-        out[_PS_SAT] = 0.0
     # DcMotor.step_electrical
     current = row[_CURRENT]
     drive_v = terminal - row[_KE] * row[_OMEGA]
@@ -132,9 +78,7 @@ def drive_current_tick(row: NDArray[np.float64], out: NDArray[np.float64]) -> bo
         return False
     out[_CURRENT] = new_current
     out[_TORQUE] = row[_KT] * mean_current
-    # I2tLimiter.update(measured)
-    square = measured * measured
-    out[_MEAN_SQUARE] = square + (mean_square - square) * row[_I2T_DECAY]
+    i2t_update(row, out, measured)
     return True
 
 

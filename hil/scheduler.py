@@ -3,6 +3,8 @@
 The scheduler is pure: no clock, no thread, no python-can. Lockstep runs call :meth:`Scheduler.run_until`
 directly; real-time runs (:mod:`hil.serve`) call :meth:`Scheduler.step` from a paced loop. Both modes go
 through the same step, so a real-time run differs from a lockstep run only in when frames cross the edge.
+Stretches of quiet ticks may run at once (:meth:`Scheduler.run_quiet`: a co-simulation's, or free drives' through
+:mod:`hil.free_quiet`, whose compiled kernel loads in a background thread), with the same results.
 
 Between the drives sits a medium. By default it is ideal: a frame sent at one tick reaches the others at
 the next. With a timed medium (:class:`hil.bus.simbus.SimBus`, any object of the :class:`Medium`
@@ -17,7 +19,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any, Final, NamedTuple, Protocol, TypeAlias, runtime_checkable
 
-from epos.drive import TICK_US
+from epos.drive import TICK_US, EposDrive
 from epos.frames import CanFrame
 
 __all__ = [
@@ -199,6 +201,11 @@ class Scheduler:
     monitor : callable, optional
         Called with every frame on the bus, whoever sent it, in bus order (a trace recorder); with a timed
         medium stamped with the end-of-frame time, error frames included.
+    quiet_ticks : bool or None, default None
+        Whether drives on free shafts run their quiet ticks in one compiled call (:meth:`run_quiet`,
+        :class:`hil.free_quiet.FreeQuietGroup`): ``None`` when the kernels are compiled (``EPOS_HIL_NO_JIT``
+        unset), ``True`` also with the Python kernel, ``False`` never (nor a co-simulation's: :meth:`run_quiet`
+        then always returns 0). The results are the same bits either way.
 
     Attributes
     ----------
@@ -234,6 +241,7 @@ class Scheduler:
         sink: FrameSink | None = None,
         medium: Medium | None = None,
         monitor: FrameSink | None = None,
+        quiet_ticks: bool | None = None,
     ) -> None:
         try:
             tick = operator.index(tick_us)
@@ -264,7 +272,9 @@ class Scheduler:
         self._inbox: deque[tuple[CanFrame, Sender]] = deque()
         # Frames the drives sent at the previous tick, with the index of the sender in self.drives.
         self._echo: list[tuple[int, CanFrame]] = []
-        # A co-simulation whose ports are all the drives runs stretches of quiet ticks at once (run_quiet).
+        # A co-simulation whose ports are all the drives runs stretches of quiet ticks at once (run_quiet); so do
+        # drives that are all EposDrives on free shafts (hil.free_quiet, imported only then; it loads numba in a
+        # background thread).
         group = getattr(self.drives[0], "quiet_group", None) if self.drives else None
         if group is not None and (
             any(getattr(d, "quiet_group", None) is not group for d in self.drives)
@@ -272,7 +282,17 @@ class Scheduler:
             or tick != TICK_US
         ):
             group = None
-        self._quiet_group: Any = group
+        if (
+            group is None
+            and quiet_ticks is not False
+            and tick == TICK_US
+            and self.drives
+            and all(type(d) is EposDrive and not d.external_shaft for d in self.drives)
+        ):
+            from .free_quiet import FreeQuietGroup
+
+            group = FreeQuietGroup.for_drives(self.drives, quiet_ticks=quiet_ticks)  # loads its kernel meanwhile
+        self._quiet_group: Any = None if quiet_ticks is False else group
 
     @property
     def now_us(self) -> int:
@@ -411,7 +431,12 @@ class Scheduler:
         target = check_whole_ticks("t_us", t_us, self.tick_us)
         if target < self._now_us:
             raise ValueError(f"t_us = {target} us lies before now_us = {self._now_us} us")
-        quiet = self._quiet_group is not None
+        group = self._quiet_group
+        quiet = group is not None
+        if quiet and target > self._now_us:
+            wait_ready = getattr(group, "wait_ready", None)  # free drives: the kernel may still be loading
+            if wait_ready is not None:
+                wait_ready()
         while self._now_us < target:
             if quiet and self.run_quiet((target - self._now_us) // self.tick_us):
                 continue
@@ -420,10 +445,13 @@ class Scheduler:
     def run_quiet(self, max_ticks: int) -> int:
         """Run up to ``max_ticks`` ticks at once if nothing is on the bus and the drives have nothing to do.
 
-        For a scheduler on the ports of one :class:`~hil.cosim.CoSimulation` (else it returns 0): with no frame
-        waiting, in transit or to be echoed, it hands the stretch to :meth:`~hil.cosim.CoSimulation.run_quiet_ticks`,
-        which runs the drives' current loops and the plant compiled, with the same results as :meth:`step`
-        tick by tick. :meth:`run_until` calls it by itself.
+        For a scheduler on the ports of one :class:`~hil.cosim.CoSimulation`, or on :class:`epos.EposDrive` drives
+        that all have free shafts (else it returns 0): with no frame waiting, in transit or to be echoed, it hands
+        the stretch to :meth:`~hil.cosim.CoSimulation.run_quiet_ticks`, which runs the drives' current loops and the
+        plant compiled, or to :meth:`~hil.free_quiet.FreeQuietGroup.run_quiet_ticks`, which runs the free drives'
+        current loops and motors compiled; with the same results as :meth:`step` tick by tick. :meth:`run_until`
+        calls it by itself (waiting first, once, for the free drives' kernel to load); so does the real-time loop
+        (:mod:`hil.serve`), which does not wait: until the kernel is loaded this returns 0.
 
         Returns
         -------

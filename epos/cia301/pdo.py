@@ -32,9 +32,11 @@ which return the frames to send. Protocol faults become EMCY codes handed to the
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
+from operator import call
 from typing import NamedTuple
 
 from canopen_dict.indices import ODIndex, PdoCommunicationSub
@@ -81,6 +83,18 @@ EMCY_CAN_PDO_LENGTH = 0x8210
 #: Highest transmission type that CiA 301 counts as synchronous
 _LAST_SYNC_TYPE = 240
 
+# NMT states as module constants: reading a member through its class costs a few tenths of a microsecond, and
+# the frame path asks for the state with every RxPDO.
+_OPERATIONAL = NmtState.OPERATIONAL
+_PRE_OPERATIONAL = NmtState.PRE_OPERATIONAL
+
+# struct codes of the little-endian integers a mapping can hold, by (size in bytes, signed): a mapping of such
+# entries packs and unpacks in one call, with the bytes of ``int.to_bytes`` / ``int.from_bytes``.
+_STRUCT_CODES = {
+    (1, False): "B", (1, True): "b", (2, False): "H", (2, True): "h",
+    (4, False): "I", (4, True): "i", (8, False): "Q", (8, True): "q",
+}  # fmt: skip
+
 
 class TransmissionType(IntEnum):
     """The PDO transmission types the EPOS2 supports (reference 3.2)."""
@@ -107,6 +121,45 @@ def _entry_size(entry: EntrySpec) -> int:
 def _as_int(value: Value) -> int:
     assert isinstance(value, int), f"integer expected, got {value!r}"
     return value
+
+
+def _struct_for(formats: Sequence[tuple[int, bool]]) -> struct.Struct | None:
+    """The little-endian struct of a mapping's (size, signed) fields, or ``None`` if a size has no struct code."""
+    codes: list[str] = []
+    for layout in formats:
+        code = _STRUCT_CODES.get(layout)
+        if code is None:
+            return None
+        codes.append(code)
+    return struct.Struct("<" + "".join(codes))
+
+
+class _TxCodec(NamedTuple):
+    """How a TPDO's payload is sampled: the mapped keys, each field's (size, signed), their packer."""
+
+    keys: tuple[tuple[int, int], ...]
+    formats: tuple[tuple[int, bool], ...]
+    pack: Callable[..., bytes] | None
+
+
+def _pack(codec: _TxCodec, getters: Sequence[Callable[[], Value]]) -> bytes:
+    """The payload of the mapped values now (``getters``: one ``ObjectStore.value_getter`` per key), each
+    little-endian, as ``epos.objdict.encode_value`` encodes the integer entries a mapping can hold.
+
+    The struct packs them in one call; a value it refuses (out of range, not an integer) goes through
+    ``int.to_bytes``, which raises what it always raised.
+    """
+    values = [*map(call, getters)]
+    pack = codec.pack
+    if pack is not None:
+        try:
+            return pack(*values)
+        except struct.error:
+            pass
+    return b"".join(
+        value.to_bytes(size, "little", signed=signed)  # type: ignore[union-attr]
+        for value, (size, signed) in zip(values, codec.formats)
+    )
 
 
 @dataclass(slots=True)
@@ -258,8 +311,9 @@ class PdoService:
     ----------
     store : ObjectStore
         The drive's dictionary. The service installs validators and listeners on the eight
-        communication and eight mapping records, samples TPDO data with ``store.get`` and
-        applies RPDO fields with ``store.pdo_write`` (a refused field is dropped).
+        communication and eight mapping records, samples TPDO data as ``store.get`` reads it (through
+        ``store.value_getter``, bound again when ``store.readers_revision`` moves) and applies RPDO fields
+        as ``store.pdo_write`` does (``store.write_checked`` field by field; a refused field is dropped).
     report_error : callable
         ``report_error(emcy_code)`` signals a communication error (0x8150, 0x8210); the drive
         turns it into an EMCY and its fault reaction.
@@ -299,7 +353,7 @@ class PdoService:
         self._operational = False
         self._now_us = 0
         self._latched: list[_Latched] = []
-        self._sync_rx: dict[int, _RxData] = {}
+        self._sync_rx: dict[int, bytes] = {}  # synchronous RPDO number -> payload, in receive order
         # Derived from the PDO parameters by `_loaded` each time they are read from the store.
         self._rpdo_by_id: dict[int, Rpdo] = {}
         self._tpdo_by_id: dict[int, Tpdo] = {}
@@ -308,6 +362,18 @@ class PdoService:
         self._rx_layouts: tuple[tuple[tuple[EntrySpec, int], ...], ...] = ()
         self._rx_sizes: tuple[int, ...] = ()
         self._tx_layouts: tuple[tuple[tuple[int, int, int, bool], ...], ...] = ()
+        # The frame path's view of the same: per valid RPDO's CAN-ID (number, payload size, synchronous); per RPDO
+        # the struct unpacking its payload (None: field by field); per TPDO its codec.
+        self._rx_by_id: dict[int, tuple[int, int, bool]] = {}
+        self._rx_unpack: tuple[Callable[[bytes], tuple[int, ...]] | None, ...] = ()
+        self._tx_codecs: tuple[_TxCodec, ...] = ()
+        # Per TPDO the functions that read its mapped values, and the synchronous TPDOs with their CAN-IDs, codecs
+        # and those functions; bound again when the store's readers change (`_bind_getters`).
+        self._tx_getters: tuple[tuple[Callable[[], Value], ...], ...] = ()
+        self._sync_tx: tuple[tuple[Tpdo, int, _TxCodec, tuple[Callable[[], Value], ...]], ...] = ()
+        self._getters_revision = -1
+        #: The CAN-IDs of the valid PDOs (what :meth:`handles` accepts, extended and error frames aside).
+        self.can_ids: frozenset[int] = frozenset()
         self.rpdos: tuple[Rpdo, ...] = tuple(
             Rpdo(n, RPDO1_COMMUNICATION + n - 1, RPDO1_MAPPING + n - 1)
             for n in range(1, PDO_COUNT + 1)
@@ -361,7 +427,7 @@ class PdoService:
         """
         if frame.extended or frame.error:
             return False
-        return frame.can_id in self._rpdo_by_id or frame.can_id in self._tpdo_by_id
+        return frame.can_id in self.can_ids
 
     def receive(self, frame: CanFrame) -> None:
         """Latch a PDO frame; the work happens in :meth:`on_sync` and :meth:`advance`.
@@ -369,28 +435,37 @@ class PdoService:
         Outside NMT Operational the frame is dropped. A remote request for an RxPDO, and one
         for a TxPDO whose COB-ID bit 30 forbids it, are ignored.
         """
-        if frame.extended or frame.error or self._nmt_state() is not NmtState.OPERATIONAL:
+        if frame.extended or frame.error:
             return
-        rpdo = self._rpdo_by_id.get(frame.can_id)
-        if rpdo is not None:
+        source = self._nmt_state_source
+        if source is not None:
+            if source() is not _OPERATIONAL:
+                return
+        elif not self._operational:
+            return
+        can_id = frame.can_id
+        rx = self._rx_by_id.get(can_id)
+        if rx is not None:
             if frame.rtr:
                 return
-            size = self._rx_sizes[rpdo.number - 1]
-            if len(frame.data) < size:
+            number, size, synchronous = rx
+            data = frame.data
+            if len(data) < size:
                 # [G1] 12.2.18: a short RxPDO is not processed and raises "CAN PDO length error".
                 self._latched.append(_RxError(EMCY_CAN_PDO_LENGTH))
                 return
             # EPOS2-UNCONFIRMED: no source says what the EPOS2 does with a longer RxPDO; CiA 301
             # allows using the first bytes (chosen here) or signalling 0x8220.
-            item = _RxData(rpdo.number, bytes(frame.data[:size]))
-            if rpdo.synchronous:
+            payload = bytes(data[:size])
+            if synchronous:
                 # Double buffer: the newest frame of this SYNC window wins, in receive order.
-                self._sync_rx.pop(rpdo.number, None)
-                self._sync_rx[rpdo.number] = item
+                sync_rx = self._sync_rx
+                sync_rx.pop(number, None)
+                sync_rx[number] = payload
             else:
-                self._latched.append(item)
+                self._latched.append(_RxData(number, payload))
             return
-        tpdo = self._tpdo_by_id.get(frame.can_id)
+        tpdo = self._tpdo_by_id.get(can_id)
         if tpdo is None:
             return
         if not frame.rtr:
@@ -417,12 +492,23 @@ class PdoService:
         list of CanFrame
             The synchronous TxPDOs, in PDO number order.
         """
-        self._tick(now_us)
-        pending = list(self._sync_rx.values())
-        self._sync_rx.clear()
-        for item in pending:
-            self._apply(item)
-        return [self._transmit(tpdo, self._sample(tpdo), now_us, event=False) for tpdo in self._sync_tpdos]
+        assert now_us >= self._now_us, f"time went backwards: {now_us} < {self._now_us}"
+        self._now_us = now_us
+        sync_rx = self._sync_rx
+        if sync_rx:
+            pending = list(sync_rx.items())
+            sync_rx.clear()
+            for number, payload in pending:
+                self._apply(number, payload)
+        frames: list[CanFrame] = []
+        if self._sync_tpdos:
+            if self._getters_revision != self._store.readers_revision:
+                self._bind_getters()
+            # Sampled and sent one after the other (what `_transmit` does without an event), in number order.
+            for tpdo, can_id, codec, getters in self._sync_tx:
+                tpdo.last_data = data = _pack(codec, getters)
+                frames.append(CanFrame(can_id, data, timestamp_us=now_us))
+        return frames
 
     def advance(self, now_us: int, operational: bool) -> list[CanFrame]:
         """Do the asynchronous PDO work due up to ``now_us``.
@@ -466,7 +552,7 @@ class PdoService:
         latched, self._latched = self._latched, []
         for item in latched:
             if isinstance(item, _RxData):
-                self._apply(item)
+                self._apply(item.rpdo_number, item.data)
             elif isinstance(item, _RxError):
                 self._report_error(item.emcy_code)
             else:
@@ -531,24 +617,46 @@ class PdoService:
     def _nmt_state(self) -> NmtState:
         if self._nmt_state_source is not None:
             return self._nmt_state_source()
-        return NmtState.OPERATIONAL if self._operational else NmtState.PRE_OPERATIONAL
+        return _OPERATIONAL if self._operational else _PRE_OPERATIONAL
 
-    def _apply(self, item: _RxData) -> None:
+    def _apply(self, rpdo_number: int, data: bytes) -> None:
+        """Write an RxPDO's fields in mapping order, each checked as ``ObjectStore.pdo_write`` checks it (a refused
+        field is dropped, the others are written)."""
+        index = rpdo_number - 1
+        layout = self._rx_layouts[index]
+        unpack = self._rx_unpack[index]
+        if unpack is not None and len(data) == self._rx_sizes[index]:
+            # The values int.from_bytes gives, decoded in one call (decoding has no side effects).
+            write_checked = self._store.write_checked
+            for (entry, _), value in zip(layout, unpack(data)):
+                try:
+                    write_checked(entry, value)
+                except SdoAbortError:
+                    pass
+            return
         pdo_write = self._store.pdo_write
-        data = item.data
         offset = 0
-        for entry, size in self._rx_layouts[item.rpdo_number - 1]:
+        for entry, size in layout:
             pdo_write(entry, data[offset : offset + size])
             offset += size
 
     def _sample(self, tpdo: Tpdo) -> bytes:
         """The TPDO's payload now: each mapped value little-endian, as ``epos.objdict.encode_value`` encodes
         the integer entries a mapping can hold."""
-        get = self._store.get
-        return b"".join(
-            get(index, subindex).to_bytes(size, "little", signed=signed)  # type: ignore[union-attr]
-            for index, subindex, size, signed in self._tx_layouts[tpdo.number - 1]
+        if self._getters_revision != self._store.readers_revision:
+            self._bind_getters()
+        index = tpdo.number - 1
+        return _pack(self._tx_codecs[index], self._tx_getters[index])
+
+    def _bind_getters(self) -> None:
+        """The functions reading each TPDO's mapped values, for the store's readers as they are now."""
+        value_getter = self._store.value_getter
+        self._tx_getters = tuple(tuple(value_getter(*key) for key in codec.keys) for codec in self._tx_codecs)
+        self._sync_tx = tuple(
+            (tpdo, tpdo.can_id, self._tx_codecs[tpdo.number - 1], self._tx_getters[tpdo.number - 1])
+            for tpdo in self._sync_tpdos
         )
+        self._getters_revision = self._store.readers_revision
 
     def _transmit(self, tpdo: Tpdo, data: bytes, now_us: int, *, event: bool) -> CanFrame:
         tpdo.last_data = data
@@ -673,6 +781,25 @@ class PdoService:
             tuple((entry.index, entry.subindex, _entry_size(entry), entry.signed) for entry in tpdo.entries)
             for tpdo in self.tpdos
         )
+        self._rx_by_id = {
+            can_id: (rpdo.number, self._rx_sizes[rpdo.number - 1], rpdo.synchronous)
+            for can_id, rpdo in self._rpdo_by_id.items()
+        }
+        unpackers: list[Callable[[bytes], tuple[int, ...]] | None] = []
+        for rpdo in self.rpdos:
+            # Mappable entries are integers (decode_value: int.from_bytes with the entry's signedness).
+            rx_struct = _struct_for([(_entry_size(entry), entry.signed) for entry in rpdo.entries])
+            unpackers.append(None if rx_struct is None else rx_struct.unpack)
+        self._rx_unpack = tuple(unpackers)
+        codecs: list[_TxCodec] = []
+        for layout in self._tx_layouts:
+            formats = tuple((size, signed) for _, _, size, signed in layout)
+            tx_struct = _struct_for(formats)
+            keys = tuple((index, subindex) for index, subindex, _, _ in layout)
+            codecs.append(_TxCodec(keys, formats, None if tx_struct is None else tx_struct.pack))
+        self._tx_codecs = tuple(codecs)
+        self._bind_getters()
+        self.can_ids = frozenset(self._rpdo_by_id) | frozenset(self._tpdo_by_id)
 
     def _load(self, pdo: Rpdo | Tpdo, *, strict: bool) -> None:
         """Copy one PDO's parameters from the store.
@@ -743,7 +870,7 @@ class PdoService:
 
     def _validate_mapping(self, pdo: Rpdo | Tpdo, subindex: int, value: int) -> None:
         # [G1]: the mapping (sub 0 included) may change only in NMT Pre-operational.
-        if self._nmt_state() is not NmtState.PRE_OPERATIONAL:
+        if self._nmt_state() is not _PRE_OPERATIONAL:
             raise SdoAbortError(SdoAbort.DEVICE_STATE, "PDO mapping outside Pre-operational")
         if subindex == 0:
             if value > MAX_MAPPED_OBJECTS:

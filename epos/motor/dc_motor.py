@@ -279,6 +279,24 @@ class DcMotor:
         self.angle_rad += self._oc_tw * w + self._oc_tl * load_torque_nm
 
     @property
+    def step_coefficients(self) -> tuple[float, ...]:
+        """The 12 constants :meth:`step` uses, row by row of ``[Phi | Gamma]`` without the angle column:
+        ``(Phi_ii, Phi_iw, Gamma_iv, Gamma_il, Phi_wi, Phi_ww, Gamma_wv, Gamma_wl, Phi_ti, Phi_tw, Gamma_tv,
+        Gamma_tl)`` (``i``: current, ``w``: speed, ``t``: angle; ``v``: voltage, ``l``: load torque), for a
+        compiled loop that must repeat :meth:`step` bit for bit (the same products, summed left to right)."""
+        return (
+            self._p_ii, self._p_iw, self._g_iv, self._g_il,
+            self._p_wi, self._p_ww, self._g_wv, self._g_wl,
+            self._p_ti, self._p_tw, self._g_tv, self._g_tl,
+        )  # fmt: skip
+
+    @property
+    def open_circuit_coefficients(self) -> tuple[float, float, float, float]:
+        """The 4 constants :meth:`step_open_circuit` uses: ``(Phi_ww, Gamma_wl, Phi_tw, Gamma_tl)`` of the
+        open winding's mechanical subsystem, in that order (same use as :attr:`step_coefficients`)."""
+        return self._oc_ww, self._oc_wl, self._oc_tw, self._oc_tl
+
+    @property
     def electrical_coefficients(self) -> tuple[float, float, float, float, float]:
         """``(k_e, e^-x, (1 - e^-x) / R, m, (1 - m) / R)``: the constants :meth:`step_electrical` uses, in that
         order (for a compiled loop that must repeat it bit for bit)."""

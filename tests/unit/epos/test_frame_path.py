@@ -1,0 +1,232 @@
+"""The drive's frame path keeps CiA 301's rules while it takes its short cuts.
+
+TPDOs are packed and RxPDOs unpacked with one ``struct`` call per PDO, the PDO service keeps the functions that
+read its mapped values, ``EposDrive._dispatch`` skips frames no service of the drive takes with one look-up, and
+the tick re-derives its cached stored values only from the entries that changed. These tests check the results
+against the field-by-field rules (``epos.objdict.encode_value`` / ``decode_value``, the order of checks in
+``_dispatch``) for every kind of value and change.
+"""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+
+from epos import EposDrive
+from epos.cia301.nmt import NmtState
+from epos.frames import CanFrame
+from epos.objdict import decode_value, encode_value
+
+TICK_US = 100
+SYNC_ID = 0x080
+
+
+def _map(drive: EposDrive, mapping_index: int, words: tuple[int, ...]) -> None:
+    store = drive.store
+    store.sdo_write(mapping_index, 0, b"\x00")
+    for sub, word in enumerate(words, start=1):
+        store.sdo_write(mapping_index, sub, word.to_bytes(4, "little"))
+    store.sdo_write(mapping_index, 0, bytes([len(words)]))
+
+
+def _drive(rx_words: tuple[int, ...] = (), tx_words: tuple[int, ...] = (), *, rx_sync: bool = True) -> tuple[EposDrive, int]:
+    """Node 1 booted, RxPDO 1 and TxPDO 1 mapped as given (TxPDO 1 synchronous), NMT Operational."""
+    drive = EposDrive(1)
+    drive.advance(0)
+    store = drive.store
+    if rx_words:
+        store.sdo_write(0x1400, 2, bytes([1 if rx_sync else 255]))
+        _map(drive, 0x1600, rx_words)
+    if tx_words:
+        store.sdo_write(0x1800, 2, b"\x01")
+        _map(drive, 0x1A00, tx_words)
+    t = TICK_US
+    drive.receive(CanFrame(0x000, bytes([0x01, 1]), timestamp_us=t))
+    drive.advance(t)
+    assert drive.nmt.state is NmtState.OPERATIONAL
+    return drive, t + TICK_US
+
+
+def _sync(drive: EposDrive, t: int) -> list[CanFrame]:
+    drive.receive(CanFrame(SYNC_ID, b"", timestamp_us=t))
+    return [f for f in drive.advance(t) if f.can_id == 0x181]
+
+
+def _entries(drive: EposDrive, words: tuple[int, ...]):
+    return [drive.store.spec.entry(word >> 16, (word >> 8) & 0xFF) for word in words]
+
+
+def _random_value(entry, rng: random.Random) -> int:
+    low, high = entry.min_value, entry.max_value
+    return rng.choice([low, high, 0, -1 if low < 0 else 1, rng.randint(low, high)])
+
+
+# Stored (reader-less) entries of every size and signedness that a PDO may carry: U32, I8, I16 / I32, U16, I16.
+MAPPINGS = ((0x60650020, 0x60600008, 0x20300010), (0x607A0020, 0x60F90410, 0x20300010))
+
+
+@pytest.mark.parametrize("words", MAPPINGS)
+def test_txpdo_bytes_are_each_value_encoded_in_turn(words: tuple[int, ...]) -> None:
+    drive, t = _drive(tx_words=words)
+    entries = _entries(drive, words)
+    rng = random.Random(7)
+    for _ in range(50):
+        values = [_random_value(entry, rng) for entry in entries]
+        for entry, value in zip(entries, values):
+            drive.store.set(entry.index, entry.subindex, value)
+        (frame,) = _sync(drive, t)
+        assert frame.data == b"".join(encode_value(e, v) for e, v in zip(entries, values))
+        t += TICK_US
+
+
+def test_txpdo_of_live_values_matches_their_readers() -> None:
+    words = (0x60410010, 0x60640020, 0x60780010)  # statusword, position actual, current actual: all readers
+    drive, t = _drive(tx_words=words)
+    (frame,) = _sync(drive, t)
+    store = drive.store
+    expected = b"".join(encode_value(e, store.get(e.index, e.subindex)) for e in _entries(drive, words))
+    assert frame.data == expected
+
+
+def test_txpdo_follows_a_reader_installed_after_the_mapping() -> None:
+    drive, t = _drive(tx_words=(0x60650020,))
+    before = drive.store.readers_revision
+    drive.store.add_reader(0x6065, 0, lambda: 0x12345678)
+    assert drive.store.readers_revision == before + 1
+    (frame,) = _sync(drive, t)
+    assert frame.data == (0x12345678).to_bytes(4, "little")
+
+
+def test_txpdo_value_out_of_range_raises_as_int_to_bytes_does() -> None:
+    drive, t = _drive(tx_words=(0x60650020,))
+    drive.store.add_reader(0x6065, 0, lambda: 1 << 32)
+    drive.receive(CanFrame(SYNC_ID, b"", timestamp_us=t))
+    with pytest.raises(OverflowError):
+        drive.advance(t)
+
+
+@pytest.mark.parametrize("synchronous", [True, False])
+@pytest.mark.parametrize("words", [(0x607A0020, 0x60F90410, 0x20300010), (0x60650020, 0x607C0020)])
+def test_rxpdo_fields_are_each_decoded_in_turn(words: tuple[int, ...], synchronous: bool) -> None:
+    drive, t = _drive(rx_words=words, rx_sync=synchronous)
+    entries = _entries(drive, words)
+    rng = random.Random(11)
+    for _ in range(50):
+        payload = bytes(rng.randrange(256) for _ in range(8))
+        drive.receive(CanFrame(0x201, payload, timestamp_us=t))
+        if synchronous:
+            drive.receive(CanFrame(SYNC_ID, b"", timestamp_us=t))
+        drive.advance(t)
+        offset = 0
+        for entry in entries:
+            size = entry.size
+            assert drive.store.stored(entry.index, entry.subindex) == decode_value(entry, payload[offset : offset + size])
+            offset += size
+        t += TICK_US
+
+
+def test_rxpdo_field_refused_is_dropped_and_the_others_written() -> None:
+    # 0x6086 takes 0 or 1 only (a validator), 0x2030 anything: the refused middle field leaves the others alone.
+    words = (0x20300010, 0x60860010, 0x607A0020)
+    drive, t = _drive(rx_words=words, rx_sync=False)
+    store = drive.store
+    store.set(0x6086, 0, 1)
+    payload = (-1234).to_bytes(2, "little", signed=True) + (7).to_bytes(2, "little") + (-5).to_bytes(4, "little", signed=True)
+    drive.receive(CanFrame(0x201, payload, timestamp_us=t))
+    drive.advance(t)
+    assert (store.stored(0x2030), store.stored(0x6086), store.stored(0x607A)) == (-1234, 1, -5)
+
+
+def test_rxpdo_longer_than_its_mapping_uses_the_first_bytes_and_a_shorter_one_is_an_error() -> None:
+    drive, t = _drive(rx_words=(0x20300010,), rx_sync=False)
+    drive.receive(CanFrame(0x201, (321).to_bytes(2, "little") + b"\xff\xff", timestamp_us=t))
+    drive.advance(t)
+    assert drive.store.stored(0x2030) == 321
+    drive.receive(CanFrame(0x201, b"\x01", timestamp_us=t + TICK_US))
+    frames = drive.advance(t + TICK_US)
+    assert any(f.can_id == 0x081 and f.data[:2] == (0x8210).to_bytes(2, "little") for f in frames)
+    assert drive.store.stored(0x2030) == 321
+
+
+def test_frames_of_no_service_are_counted_except_in_stopped() -> None:
+    drive, t = _drive()
+    foreign = [CanFrame(0x182, b"\x00" * 8, timestamp_us=t), CanFrame(0x202, b"\x00" * 4, timestamp_us=t)]
+    for frame in foreign:
+        drive.receive(frame)
+    drive.advance(t)
+    assert drive.frames_ignored == 2
+    # An extended frame is counted, a SYNC with more than one byte too; a SYNC with its counter is not ignored.
+    drive.receive(CanFrame(0x182, b"", extended=True, timestamp_us=t + TICK_US))
+    drive.receive(CanFrame(SYNC_ID, b"\x01\x02", timestamp_us=t + TICK_US))
+    drive.receive(CanFrame(SYNC_ID, b"\x01", timestamp_us=t + TICK_US))
+    drive.advance(t + TICK_US)
+    assert drive.frames_ignored == 4
+    t += 2 * TICK_US
+    drive.receive(CanFrame(0x000, bytes([0x02, 1]), timestamp_us=t))  # NMT Stop
+    drive.advance(t)
+    assert drive.nmt.state is NmtState.STOPPED
+    for frame in foreign:
+        drive.receive(CanFrame(frame.can_id, frame.data, timestamp_us=t + TICK_US))
+    drive.advance(t + TICK_US)
+    assert drive.frames_ignored == 4
+
+
+def test_sync_cob_id_changed_by_an_unchecked_write_is_seen_by_the_next_frame() -> None:
+    drive, t = _drive(tx_words=(0x60650020,))
+    drive.store.set(0x1005, 0, 0x0A1)  # the SYNC moves to 0x0A1, nothing else in the store changes
+    drive.receive(CanFrame(SYNC_ID, b"", timestamp_us=t))
+    drive.receive(CanFrame(0x0A1, b"", timestamp_us=t))
+    frames = [f for f in drive.advance(t) if f.can_id == 0x181]
+    assert len(frames) == 1 and drive.frames_ignored == 1
+
+
+def test_the_sync_cob_id_wins_over_a_pdo_on_the_same_identifier() -> None:
+    drive, t = _drive(rx_words=(0x20300010,), tx_words=(0x60650020,), rx_sync=False)
+    drive.store.set(0x1005, 0, 0x201)  # unchecked: SYNC on RxPDO 1's identifier
+    drive.receive(CanFrame(0x201, b"", timestamp_us=t))  # a SYNC (no data), not a short RxPDO
+    frames = drive.advance(t)
+    assert [f.can_id for f in frames] == [0x181]
+
+
+def test_tick_values_follow_each_entry_they_derive_from() -> None:
+    drive, t = _drive()
+    store = drive.store
+    changes = [
+        ((0x2030, 0), 1500, lambda: drive._current_set_value_a, 1.5),
+        ((0x6410, 2), 2000, lambda: drive._peak_current_a, 2.0),
+        ((0x6410, 1), 1000, lambda: drive._continuous_current_a, 1.0),
+        ((0x6410, 5), 300, lambda: drive._thermal_time_constant_s, 30.0),
+        ((0x6060, 0), 3, lambda: drive._mode_value, 3),
+        ((0x1005, 0), 0x0A2, lambda: drive._sync_can_id, 0x0A2),
+        ((0x2030, 0), -250, lambda: drive._current_set_value_a, -0.25),
+    ]
+    for (index, sub), value, seen, expected in changes:
+        store.set(index, sub, value)
+        drive.advance(t)
+        assert seen() == expected
+        t += TICK_US
+
+
+def test_stored_reader_reads_stored_values_live() -> None:
+    store = EposDrive(1).store
+    read = store.stored_reader([(0x2030, 0), (0x6041, 0)])
+    store.set(0x2030, 0, 42)
+    assert read() == (42, store.stored(0x6041))  # the stored statusword, not its reader's value
+    with pytest.raises(ValueError):
+        store.stored_reader([(0x2030, 0)])
+    with pytest.raises(KeyError):
+        store.stored_reader([(0x2030, 0), (0x2030, 9)])
+
+
+def test_value_getter_is_what_get_returns() -> None:
+    drive = EposDrive(1)
+    drive.advance(0)
+    store = drive.store
+    stored = store.value_getter(0x2030)
+    live = store.value_getter(0x6041)
+    store.set(0x2030, 0, -7)
+    assert stored() == store.get(0x2030) == -7
+    assert live() == store.get(0x6041)
+    with pytest.raises(KeyError):
+        store.value_getter(0x2030, 9)
