@@ -24,7 +24,7 @@ Everything is bounded: the emulator stops by itself after ``D = seconds * 2 + 30
 this script is done it sends it SIGINT, waits at most 10 s, then kills it by its pid. Only that process is
 stopped.
 
-Run: ``.venv/bin/python bench/realtime_remote.py [--seconds 60] [--bus remote|socketcan:IFACE]``
+Run: ``.venv/bin/python bench/realtime_remote.py [--seconds 60] [--bus remote|socketcan:IFACE] [--batch-us US]``
 """
 
 from __future__ import annotations
@@ -136,6 +136,7 @@ def main() -> None:
         help="remote (default): python-can-remote hosted by the emulator on 127.0.0.1; socketcan:IFACE: both "
         "processes on that SocketCAN interface, e.g. socketcan:vcan0 (in the VM of run-in-vcan-vm.sh)",
     )  # fmt: skip
+    parser.add_argument("--batch-us", type=int, metavar="US", help="passed to the emulator (emulate --batch-us; its default 200)")
     args = parser.parse_args()
     if not args.seconds > 0:
         parser.error("--seconds must be positive")
@@ -152,6 +153,8 @@ def main() -> None:
     else:
         parser.error(f"--bus must be remote or socketcan:IFACE, not {args.bus!r}")
     print(f"real time over {transport}, 3 drives, host SYNC at 1 kHz for {args.seconds} s; {machine()}")
+    if args.batch_us is not None:
+        bus_args += ["--batch-us", str(args.batch_us)]
     emulator = EmulatorProcess(bus_args, 2 * args.seconds + 30.0)
     network: canopen.Network | None = None
     try:
@@ -211,7 +214,7 @@ def main() -> None:
           f"{lost} unanswered; SYNC-to-last-TxPDO p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {worst:.3f} ms")
     print(f"  emulator: {emulator.lines[-1] if emulator.lines else '(no output)'}")
     print(result_line(
-        "realtime_remote", bus=args.bus, seconds=args.seconds, cycles=n, empty_missed=empty_missed, sync_missed=sync_missed,
+        "realtime_remote", bus=args.bus, batch_us=args.batch_us or 200, seconds=args.seconds, cycles=n, empty_missed=empty_missed, sync_missed=sync_missed,
         reply_late=reply_late, lost=lost, latency_p50_ms=p50, latency_p99_ms=p99, latency_max_ms=worst,
         emulator_overruns=overruns,
     ))  # fmt: skip

@@ -159,6 +159,16 @@ def _duration_arg(text: str) -> float:
     return value
 
 
+def _batch_arg(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of microseconds") from None
+    if not 100 <= value <= 100_000 or value % 100:
+        raise argparse.ArgumentTypeError(f"the batch must be a multiple of the 100 us tick from 100 to 100000 us, got {text}")
+    return value
+
+
 def _float_arg(what: str, *, positive: bool) -> Callable[[str], float]:
     def parse(text: str) -> float:
         try:
@@ -213,6 +223,12 @@ def _build_parser() -> argparse.ArgumentParser:
     emulate.add_argument(
         "--duration", type=_duration_arg, metavar="SECONDS", help="stop after this much simulation time"
     )
+    emulate.add_argument(
+        "--batch-us", type=_batch_arg, metavar="US",
+        help="in real time, how far simulation time may lead the wall clock: the ticks due run in batches of this "
+        "much (default 200 with --nodes, 1000 with --scenario; larger: fewer wake-ups and longer compiled "
+        "stretches on a loaded machine, frames stamped up to that much later)",
+    )  # fmt: skip
     emulate.add_argument(
         "--supply-voltage",
         type=_float_arg("the supply voltage", positive=True),
@@ -377,6 +393,8 @@ def _emulate(args: argparse.Namespace) -> int:
         if args.time_mode != "realtime":
             raise _UsageError("--time-mode sync needs --scenario (its host.period_us is the cycle)")
         nodes = args.nodes
+    if args.batch_us is not None and args.time_mode != "realtime":
+        raise _UsageError("--batch-us applies in real time only (--time-mode sync steps by SYNC)")
     if args.serve_remote and spec.kind != "remote":
         raise _UsageError("--serve-remote needs --bus remote:ws://HOST:PORT/")
     if args.allow_external and not args.serve_remote:
@@ -407,13 +425,23 @@ def _emulate(args: argparse.Namespace) -> int:
         except Exception as exc:  # python-can raises CanError, OSError or interface-specific errors
             raise _UsageError(f"cannot open bus {attach}: {exc}") from None
         try:
+            if scenario is None:
+                # The free drives' compiled quiet ticks load once per process (about a second, hil.free_quiet): before
+                # saying "emulating", so that the loop neither runs late meanwhile nor keeps a host waiting then.
+                from .free_quiet import FreeQuietGroup
+
+                group = FreeQuietGroup.for_drives(drives)
+                if group is not None:
+                    group.wait_ready()
             node_text = ",".join(str(n) for n in nodes)
             what = f"scenario {scenario.name} ({args.time_mode})" if scenario is not None else "free shafts"
             print(f"{PROG}: emulating node(s) {node_text} on {where}, {what}; Ctrl-C to stop", flush=True)
             if scenario is not None:
                 from .scenario.commands import emulate as emulate_scenario
 
-                stats = emulate_scenario(scenario, bus, time_mode=args.time_mode, duration_s=args.duration)
+                stats = emulate_scenario(
+                    scenario, bus, time_mode=args.time_mode, duration_s=args.duration, batch_us=args.batch_us
+                )
                 if stats.get("error") is not None:
                     print(f"{PROG}: stopped at sim time {stats['now_us'] * 1e-6:.6f} s: the machine failed "
                           "(see above)", file=sys.stderr, flush=True)  # fmt: skip
@@ -424,7 +452,7 @@ def _emulate(args: argparse.Namespace) -> int:
                           f"{stats.get('syncs', 'the')} SYNC cycles", flush=True)  # fmt: skip
                     return 0
             else:
-                stats = run_realtime(bus, drives, duration_s=args.duration)
+                stats = run_realtime(bus, drives, duration_s=args.duration, batch_us=args.batch_us or 200)
         finally:
             bus.shutdown()
     finally:

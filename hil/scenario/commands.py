@@ -149,8 +149,12 @@ def emulate(
     stop_event: threading.Event | None = None,
     storage: Any = None,
     out: TextIO | None = None,
+    batch_us: int | None = None,
 ) -> dict[str, Any]:
-    """Serve the scenario's machine on ``bus`` until ``duration_s`` (simulated), Ctrl-C or ``stop_event``."""
+    """Serve the scenario's machine on ``bus`` until ``duration_s`` (simulated), Ctrl-C or ``stop_event``.
+
+    ``batch_us`` is the real-time loop's lead (:func:`hil.serve.run_realtime`; ``None``: 1000 us, ten ticks).
+    """
     from ..cosim import CoSimulationError, run_sync_stepped
     from ..serve import run_realtime
 
@@ -171,7 +175,7 @@ def emulate(
         else:
             # A lead of 1 ms: the co-simulation's quiet ticks (Scheduler.run_quiet) run in stretches of up to the
             # lead, so a cycle's quiet ticks run as one compiled call; frames still end the wait at once.
-            stats = dict(run_realtime(bus, ports, duration_s=duration_s, stop_event=stop_event, batch_us=1000))
+            stats = dict(run_realtime(bus, ports, duration_s=duration_s, stop_event=stop_event, batch_us=batch_us or 1000))
     except CoSimulationError as exc:
         # The mechanism left its workspace (or met a singularity): the machine cannot go on, and the drives
         # stop answering with it, as a real machine stops at a crash.

@@ -84,6 +84,11 @@ def test_cli_bad_bus_spec_exits_2(spec: str, message: str, capsys: pytest.Captur
     (["remote-server", "--host", "0.0.0.0", "--port", "0"], "non-loopback"),
     (["remote-server", "--port", "70000"], "0..65535"),
     (["emulate", "--bus", "virtual:x"], "--nodes"),
+    (["emulate", "--nodes", "1", "--bus", "virtual:x", "--batch-us", "150"], "multiple of the 100 us tick"),
+    (["emulate", "--nodes", "1", "--bus", "virtual:x", "--batch-us", "0"], "multiple of the 100 us tick"),
+    (["emulate", "--nodes", "1", "--bus", "virtual:x", "--batch-us", "1e3"], "whole number"),
+    (["emulate", "--scenario", "rehab3", "--bus", "virtual:x", "--time-mode", "sync", "--batch-us", "1000"],
+     "real time only"),
     ([], "COMMAND"),
 ])
 def test_cli_usage_errors_exit_2(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
@@ -113,6 +118,22 @@ def test_cli_help_documents_specs(capsys: pytest.CaptureFixture[str]) -> None:
         assert text in out
     assert main(["emulate", "--help"]) == 0
     assert "--serve-remote" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, batch_us", [([], 200), (["--batch-us", "1000"], 1000)])
+def test_cli_emulate_batch_reaches_the_loop(argv: list[str], batch_us: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    import hil.cli as cli
+
+    seen: list[int] = []
+    real = cli.run_realtime
+
+    def spy(*args: object, **kwargs: object) -> object:
+        seen.append(kwargs["batch_us"])  # type: ignore[arg-type]
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(cli, "run_realtime", spy)
+    assert main(["emulate", "--nodes", "1", "--bus", "virtual:cli-batch", "--duration", "0.05", *argv]) == 0
+    assert seen == [batch_us]
 
 
 def test_cli_emulate_runs_for_duration(capsys: pytest.CaptureFixture[str]) -> None:
