@@ -67,8 +67,10 @@ readers (``ObjectStore.value_getter``); the cached stored values are read in one
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import MutableSequence, Sequence
 from dataclasses import dataclass, field
+from operator import is_
 from typing import Final
 
 from canopen_dict import load_dictionary
@@ -193,6 +195,25 @@ FREE_QUIET_FIELDS: Final = len(FREE_QUIET_LAYOUT)
 _Q_CURRENT, _Q_AVERAGE, _Q_INTEGRATOR, _Q_PI_SATURATED, _Q_PS_SATURATED, _Q_MEAN_SQUARE, _Q_I2T_ACTIVE = range(15, 22)
 _Q_OMEGA, _Q_ANGLE, _Q_SAMPLE, _Q_DEMAND, _Q_LIMIT, _Q_TORQUE, _Q_CURRENT_MODE, _Q_POWERED = range(22, 30)
 _Q_FREE_CONSTANTS = QUIET_FIELDS  # the first column of FREE_QUIET_LAYOUT's own
+# A row that is a writable, contiguous buffer of native float64 (a numpy row, a memoryview of one) is filled and read
+# block by block, with one struct call each: the constants (columns 1-14), the state (15-29), a free shaft's constants.
+_Q_CONSTANTS_STRUCT: Final = struct.Struct(f"={_Q_CURRENT - 1}d")
+_Q_STATE_STRUCT: Final = struct.Struct(f"={QUIET_FIELDS - _Q_CURRENT}d")
+_Q_FREE_STRUCT: Final = struct.Struct(f"={FREE_QUIET_FIELDS - QUIET_FIELDS}d")
+_Q_STATE_OFFSET: Final = _Q_CURRENT * 8
+_Q_FREE_OFFSET: Final = _Q_FREE_CONSTANTS * 8
+
+
+def _is_float64_buffer(row: object) -> bool:
+    """Whether ``row`` is a writable, C-contiguous, one-dimensional buffer of native float64."""
+    try:
+        view = memoryview(row)  # type: ignore[arg-type]
+    except TypeError:
+        return False
+    with view:
+        return view.format == "d" and view.ndim == 1 and view.c_contiguous and not view.readonly
+
+
 # The objects an event-driven TPDO may map for a tick to count as quiet: the statusword, which changes inside
 # quiet ticks only with the I2t limit (the caller stops before that tick).
 _QUIET_STABLE_OBJECTS: Final = frozenset({(int(ODIndex.STATUSWORD), 0)})
@@ -347,8 +368,10 @@ class EposDrive:
         # The mechanical port: free shaft (False) or one owned by an external model (attach_shaft).
         self._external_shaft = False
         self._shaft_torque_nm = 0.0  # external shaft: mean k_t i over the last tick
-        self._quiet_key: tuple[object, ...] | None = None  # begin_quiet_ticks: the constants last written, and where
-        self._quiet_row: object = None
+        # begin_quiet_ticks: the row its constants were last written to and what they came from (_quiet_key), and
+        # that row again if it is a float64 buffer (filled and read with struct calls), else None.
+        self._quiet_key: tuple[object, ...] | None = None
+        self._quiet_buffer: object = None
         self._port_tick_us: int | None = None  # a tick paused at the mechanical port (advance_to_port)
         # Digital inputs and the free shaft's end stops (DriveConfig.switches).
         layout = self.config.switches
@@ -803,7 +826,11 @@ class EposDrive:
         row : mutable sequence of float
             Its length selects the layout: :data:`QUIET_FIELDS` (:data:`QUIET_LAYOUT`) for an external shaft,
             :data:`FREE_QUIET_FIELDS` (:data:`FREE_QUIET_LAYOUT`) for the drive's own free shaft; a drive whose
-            shaft is of the other kind returns 0. Filled with that layout when the result is positive.
+            shaft is of the other kind returns 0. Filled with that layout when the result is positive: the
+            constant columns only when the row is another object than last time or something they come from
+            changed (so a caller keeps each drive's row, and nothing else writes its constant columns), the
+            demand and the state columns every time. A writable, contiguous float64 buffer (a numpy row, or a
+            ``memoryview`` of one, the cheapest) is written with one ``struct`` call per block of columns.
 
         Returns
         -------
@@ -813,17 +840,21 @@ class EposDrive:
             millisecond.
         """
         free = len(row) == FREE_QUIET_FIELDS
-        if free is self._external_shaft or not (
-            self._booted and self._port_tick_us is None and self._next_tick_us == now_us
-        ) or now_us % SLOW_TICK_US == 0:  # a whole millisecond: the 1 kHz tasks run in that tick
-            return 0
-        if self._inbound or self.nmt.commands_pending or self._quick_stop_ramp is not None:
+        # The cheap checks first, the most frequent refusals among them (a whole millisecond, which runs the 1 kHz
+        # tasks; not the drive's next tick; a frame waiting).
+        if (
+            now_us % SLOW_TICK_US == 0
+            or now_us != self._next_tick_us
+            or self._inbound
+            or free is self._external_shaft
+            or self._port_tick_us is not None
+            or not self._booted
+            or self._quick_stop_ramp is not None
+            or self.store.revision != self._tick_revision
+        ):
             return 0
         sdo = self.sdo
-        if sdo.requests_pending or sdo.transfer_open or self.emcy.pending:
-            return 0
-        store = self.store
-        if store.revision != self._tick_revision:
+        if self.nmt.commands_pending or sdo.requests_pending or sdo.transfer_open or self.emcy.pending:
             return 0
         load_nm = self.load_torque_nm
         if free and type(load_nm) is not float and type(load_nm) is not int:
@@ -833,31 +864,33 @@ class EposDrive:
         if state in _RAMP_STATES:
             return 0
         powered = state in _POWER_STATES
-        supply_v = self.power_stage.supply_voltage_v
+        power_stage = self.power_stage
+        supply_v = power_stage.supply_voltage_v
         if powered and not supply_v > 0.0:
+            return 0
+        heartbeat = self.heartbeat
+        guarding = self.guarding
+        if heartbeat.restart_pending or guarding.rtr_pending:
             return 0
         # The horizon: the next whole millisecond (the 1 kHz tasks) and every service's next deadline.
         horizon_us = now_us - now_us % SLOW_TICK_US + SLOW_TICK_US
-        heartbeat = self.heartbeat
-        if heartbeat.restart_pending:
-            return 0
-        if heartbeat.next_us is not None:
-            horizon_us = min(horizon_us, heartbeat.next_us)
-        consumer = self.heartbeat_consumer
-        if consumer.deadlines_us:
-            horizon_us = min(horizon_us, min(consumer.deadlines_us.values()))
-        guarding = self.guarding
-        if guarding.rtr_pending:
-            return 0
-        if guarding.life_deadline_us is not None:
-            horizon_us = min(horizon_us, guarding.life_deadline_us)
-        ticks = min(max_ticks, -(-(horizon_us - now_us) // TICK_US))
+        deadline_us = heartbeat.next_us
+        if deadline_us is not None and deadline_us < horizon_us:
+            horizon_us = deadline_us
+        deadlines = self.heartbeat_consumer.deadlines_us
+        if deadlines:
+            horizon_us = min(horizon_us, min(deadlines.values()))
+        deadline_us = guarding.life_deadline_us
+        if deadline_us is not None and deadline_us < horizon_us:
+            horizon_us = deadline_us
+        ticks = -(-(horizon_us - now_us) // TICK_US)
+        if ticks > max_ticks:
+            ticks = max_ticks
         if ticks <= 0:
             return 0
         if not sm.settled_through(now_us, now_us + (ticks - 1) * TICK_US):
             return 0
-        operational = self.nmt.state is _NMT_OPERATIONAL
-        if not self.pdo.idle_through(operational, _QUIET_STABLE_OBJECTS):
+        if not self.pdo.idle_through(self.nmt.state is _NMT_OPERATIONAL, _QUIET_STABLE_OBJECTS):
             return 0
         demand_a, current_mode = self._current_demand(self._mode_value, state)
         motor = self.motor
@@ -866,43 +899,29 @@ class EposDrive:
         # Powered, the tick's limit_a caches the decay for the time constant first; off, update uses the cached.
         decay = i2t.decay_for(self._thermal_time_constant_s) if powered else i2t.decay
         kp, ki_t = controller.sample_gains
-        # The constants (columns 1-14, and a free shaft's from 30 on) change with the store, the supply, the I2t
-        # decay or the load torque only: written again into the same row object only then (the caller hands each
-        # drive its own row each time, and the loop copies them along). The row is held, so that its identity
-        # cannot pass to another object.
-        key = (self._tick_revision, supply_v, decay, kp, ki_t, load_nm)
-        if row is not self._quiet_row or key != self._quiet_key:
-            row[1:15] = (
-                self._peak_current_a,
-                self._continuous_current_a,
-                decay,
-                kp,
-                ki_t,
-                supply_v,
-                *motor.electrical_coefficients,
-                self._torque_constant_nm_a,
-                self._overcurrent_a,
-                CurrentAverager.COEFFICIENT,
-            )
-            if free:
-                stops = self._stops_rad
-                row[_Q_FREE_CONSTANTS:] = (
-                    load_nm,
-                    *motor.step_coefficients,
-                    *motor.open_circuit_coefficients,
-                    0.0 if stops is None else 1.0,
-                    -math.inf if stops is None else stops[0],
-                    math.inf if stops is None else stops[1],
-                )
-            self._quiet_key = key
-            self._quiet_row = row
+        # The constants (columns 1-14, and a free shaft's from 30 on) are written again only when the row or one of
+        # the objects they come from is another one (float objects are immutable, and the motor's coefficients are
+        # fixed when it is made); the caller hands each drive its own row each time, and the kernels leave the
+        # constant columns as they are. The key holds the row, so that its identity cannot pass to another object.
+        key = (
+            row, self._peak_current_a, self._continuous_current_a, decay, kp, ki_t, supply_v, motor,
+            self._torque_constant_nm_a, self._overcurrent_a, load_nm, self._stops_rad,
+        )  # fmt: skip
+        old = self._quiet_key
+        if old is None or not all(map(is_, key, old)):
+            self._write_quiet_constants(row, key, free)
         row[0] = demand_a
-        row[15:_Q_FREE_CONSTANTS] = (
+        # The state columns, packed straight into the row (another kind of row: through a buffer of bytes).
+        buffer = row is self._quiet_buffer
+        target = row if buffer else bytearray(_Q_FREE_OFFSET)
+        _Q_STATE_STRUCT.pack_into(
+            target,  # type: ignore[arg-type]
+            _Q_STATE_OFFSET,
             motor.current_a,
             self.current_averager.current_a,
             controller.integrator_v,
             1.0 if controller.saturated else 0.0,
-            1.0 if self.power_stage.saturated else 0.0,
+            1.0 if power_stage.saturated else 0.0,
             i2t.mean_square_a2,
             1.0 if i2t.active else 0.0,
             motor.omega_rad_s,
@@ -914,42 +933,83 @@ class EposDrive:
             1.0 if current_mode else 0.0,
             1.0 if powered else 0.0,
         )
+        if not buffer:
+            row[_Q_CURRENT:_Q_FREE_CONSTANTS] = _Q_STATE_STRUCT.unpack_from(target, _Q_STATE_OFFSET)
         return ticks
+
+    def _write_quiet_constants(self, row: MutableSequence[float], key: tuple[object, ...], free: bool) -> None:
+        """Write the constant columns of ``row`` (:meth:`begin_quiet_ticks`); ``key``: what they come from."""
+        motor = self.motor
+        _, peak_a, continuous_a, decay, kp, ki_t, supply_v, _, k_t, overcurrent_a, load_nm, stops = key
+        constants = (
+            peak_a, continuous_a, decay, kp, ki_t, supply_v, *motor.electrical_coefficients, k_t, overcurrent_a,
+            CurrentAverager.COEFFICIENT,
+        )  # fmt: skip
+        buffer = row is self._quiet_buffer or _is_float64_buffer(row)
+        if buffer:
+            _Q_CONSTANTS_STRUCT.pack_into(row, 8, *constants)  # type: ignore[arg-type]
+        else:
+            row[1:_Q_CURRENT] = constants
+        if free:
+            shaft = (
+                load_nm,
+                *motor.step_coefficients,
+                *motor.open_circuit_coefficients,
+                0.0 if stops is None else 1.0,
+                -math.inf if stops is None else stops[0],  # type: ignore[index]
+                math.inf if stops is None else stops[1],  # type: ignore[index]
+            )
+            if buffer:
+                _Q_FREE_STRUCT.pack_into(row, _Q_FREE_OFFSET, *shaft)  # type: ignore[arg-type]
+            else:
+                row[_Q_FREE_CONSTANTS:] = shaft
+        self._quiet_key = key
+        self._quiet_buffer = row if buffer else None
 
     def end_quiet_ticks(self, now_us: int, ticks: int, row: Sequence[float]) -> None:
         """Take back the state of ``ticks`` quiet ticks run from ``now_us`` on (:meth:`begin_quiet_ticks`).
 
-        Nothing happens for ``ticks == 0``. ``row`` has the layout :meth:`begin_quiet_ticks` filled; only its
-        :data:`QUIET_LAYOUT` columns are read (a free shaft's row may stop there). The shaft's
+        Nothing happens for ``ticks == 0``. ``row`` has the layout :meth:`begin_quiet_ticks` filled (the same
+        object, or a copy such as its ``tolist()``); only its :data:`QUIET_LAYOUT` columns are read (a copy of a
+        free shaft's row may stop there). The shaft's
         angle and speed in it are, for an external shaft, those the external model set after the last tick (as
         :meth:`set_shaft_state` would), for the free shaft those its own steps reached; a free shaft's
         ``torque_nm`` column holds the value it was given (the free motor step does not use it).
         """
         if ticks <= 0:
             return
+        if row is self._quiet_buffer:
+            columns: Sequence[float] = _Q_STATE_STRUCT.unpack_from(row, _Q_STATE_OFFSET)  # type: ignore[arg-type]
+        else:
+            columns = row[_Q_CURRENT:_Q_FREE_CONSTANTS]
+        (
+            current_a, average_a, integrator_v, pi_saturated, ps_saturated, mean_square_a2, i2t_active, omega_rad_s,
+            angle_rad, sample_a, demand_a, limit_a, torque_nm, current_mode, powered,
+        ) = columns  # fmt: skip
         last_us = now_us + (ticks - 1) * TICK_US
         self.state_machine.take_time(last_us)
         self.pdo.take_time(last_us, self.nmt.state is _NMT_OPERATIONAL)
         motor = self.motor
-        motor.current_a = row[_Q_CURRENT]
-        motor.omega_rad_s = row[_Q_OMEGA]
-        motor.angle_rad = row[_Q_ANGLE]
-        self.current_averager.current_a = row[_Q_AVERAGE]
+        motor.current_a = current_a
+        motor.omega_rad_s = omega_rad_s
+        motor.angle_rad = angle_rad
+        self.current_averager.current_a = average_a
         controller = self.current_controller
-        controller.integrator_v = row[_Q_INTEGRATOR]
-        controller.saturated = row[_Q_PI_SATURATED] != 0.0
+        controller.integrator_v = integrator_v
+        controller.saturated = pi_saturated != 0.0
         power_stage = self.power_stage
-        self.i2t.mean_square_a2 = row[_Q_MEAN_SQUARE]
-        self.i2t.active = row[_Q_I2T_ACTIVE] != 0.0
-        self.current_sample_a = row[_Q_SAMPLE]
-        self.current_demand_a = demand_a = row[_Q_DEMAND]
-        self._shaft_torque_nm = row[_Q_TORQUE]
-        if row[_Q_POWERED] != 0.0:
+        i2t = self.i2t
+        i2t.mean_square_a2 = mean_square_a2
+        i2t.active = i2t_active != 0.0
+        self.current_sample_a = sample_a
+        self.current_demand_a = demand_a
+        self._shaft_torque_nm = torque_nm
+        if powered != 0.0:
             power_stage.enabled = True
-            power_stage.saturated = row[_Q_PS_SATURATED] != 0.0
-            if row[_Q_CURRENT_MODE] != 0.0:
+            power_stage.saturated = ps_saturated != 0.0
+            if current_mode != 0.0:
                 self.regulator_demand_a = demand_a
-            self._current_limit_a = row[_Q_LIMIT]
+            self._current_limit_a = limit_a
             self._overcurrent_latched = False
         else:
             power_stage.enabled = False  # the winding open: no current, no torque (as _drive_step)

@@ -279,6 +279,14 @@ class CoupledPlant(Plant):
             self._terms = self._terms_from_mass_and_bias
         else:
             self._terms = self._terms_separately
+        # The host's inverse dynamics (a computed-torque law every cycle): the plant's compiled M and c + g where it
+        # offers them with the bits of the numpy terms above (mass_and_bias_kernel: DeltaRobot, RrrArm), J_r added
+        # entry by entry as numpy adds it; see _inverse_dynamics_kernel.
+        self._terms_kernel: tuple[Callable[..., Any], tuple[float, ...]] | None = None
+        offer_terms = getattr(plant, "mass_and_bias_kernel", None)
+        if callable(offer_terms) and n == 3:
+            self._terms_kernel = offer_terms()
+        self._reflected_rows: tuple[tuple[float, ...], ...] = tuple(tuple(row) for row in self._reflected.tolist())
 
     @property
     def base_plant(self) -> Plant:
@@ -447,12 +455,85 @@ class CoupledPlant(Plant):
             raise SingularityError(f"the coupled mass matrix is singular at q = {q}: {exc}") from exc
 
     def inverse_dynamics(self, q: Vector, qd: Vector, qdd: Vector, f_ext: Vector | None = None) -> Vector:
-        """``tau = (M + J_r) qdd + c + g + D qd - J^T f_ext``."""
+        """``tau = (M + J_r) qdd + c + g + D qd - J^T f_ext``.
+
+        Without ``f_ext``, for ``q`` and ``qd`` as float arrays of shape ``(3,)`` and a plant that offers
+        ``mass_and_bias_kernel()``, the terms come from that kernel on floats (:meth:`inverse_dynamics_floats`):
+        the same bits.
+        """
+        if (f_ext is None and self._terms_kernel is not None and type(q) is np.ndarray and type(qd) is np.ndarray
+                and q.dtype == qd.dtype == np.float64 and q.shape == qd.shape == (3,)):  # fmt: skip
+            tau = self._inverse_dynamics_kernel(q.tolist(), qd.tolist(), qdd)
+            if tau is not None:
+                return tau
+        return self._inverse_dynamics_arrays(q, qd, qdd, f_ext)
+
+    def inverse_dynamics_floats(self, q: Sequence[float], qd: Sequence[float], qdd: ArrayLike) -> Vector:
+        """:meth:`inverse_dynamics` without an external force for ``q`` and ``qd`` as Python floats: the same bits.
+
+        For a cyclic host's computed-torque law (hil.host.control_laws.PdComputedTorque), which has the state as
+        floats already. With the plant's ``mass_and_bias_kernel()`` (n = 3) ``M`` and ``c + g`` come from one call
+        of that kernel, ``M + J_r`` and ``+ D qd`` are formed entry by entry as numpy forms them, and only
+        ``(M + J_r) qdd`` stays numpy's (its matrix product may fuse multiply-adds, so a float sum would not give
+        its bits). Otherwise, or where the kernel reports a failed check or a value is not finite, the numpy path
+        runs (and raises what it raises).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            ``tau``.
+        """
+        tau = self._inverse_dynamics_kernel(q, qd, qdd) if self._terms_kernel is not None else None
+        if tau is None:
+            return self._inverse_dynamics_arrays(np.array(q, dtype=float), np.array(qd, dtype=float), qdd, None)
+        return tau
+
+    def _inverse_dynamics_arrays(self, q: Vector, qd: Vector, qdd: ArrayLike, f_ext: Vector | None) -> Vector:
         mass, bias = self.mass_and_bias(q, qd)
         tau = mass @ np.asarray(qdd, dtype=float) + bias
         if f_ext is not None:
             tau = tau - self._plant.jacobian(q).T @ np.asarray(f_ext, dtype=float)
         return tau
+
+    def _inverse_dynamics_kernel(self, q: Sequence[float], qd: Sequence[float], qdd: ArrayLike) -> Vector | None:
+        """``(M + J_r) qdd + c + g + D qd``, ``M`` and ``c + g`` from the plant's kernel: the numpy path's bits.
+
+        The kernel is ``mass_and_bias_kernel()``'s ``(fn, params)``: ``fn(params, q0, q1, q2, qd0, qd1, qd2)``
+        returns ``(status, upper triangle of M, c + g)``. ``None`` (the numpy path then runs) where the state is not
+        three finite values each (the plant's numpy methods check that, or differ from a compiled kernel there:
+        ``math.cos(inf)`` raises), ``qdd`` is not of shape ``(3,)``, or the kernel reports a failed check (the
+        numpy path raises the plant's exception).
+        """
+        assert self._terms_kernel is not None
+        if len(q) != 3 or len(qd) != 3:
+            return None
+        q0, q1, q2 = q
+        w0, w1, w2 = qd
+        if not (math.isfinite(q0) and math.isfinite(q1) and math.isfinite(q2)
+                and math.isfinite(w0) and math.isfinite(w1) and math.isfinite(w2)):  # fmt: skip
+            return None
+        acc = qdd if type(qdd) is np.ndarray and qdd.dtype == np.float64 else np.asarray(qdd, dtype=float)
+        if acc.shape != (3,):
+            return None
+        fn, params = self._terms_kernel
+        status, m, (b0, b1, b2) = fn(params, float(q0), float(q1), float(q2), float(w0), float(w1), float(w2))
+        if status != 0:
+            return None
+        # M + J_r entry by entry, as numpy's mass + reflected (every entry: 0.0 added to -0.0 gives 0.0).
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._reflected_rows
+        mass = [
+            m[0] + r00, m[1] + r01, m[2] + r02,
+            m[1] + r10, m[3] + r11, m[4] + r12,
+            m[2] + r20, m[4] + r21, m[5] + r22,
+        ]  # fmt: skip
+        if self._has_damping:  # bias + D qd, as numpy's bias + damping * qd
+            d0, d1, d2 = self._damping_floats
+            b0, b1, b2 = b0 + d0 * w0, b1 + d1 * w1, b2 + d2 * w2
+        # numpy's (M + J_r) @ qdd + bias: the product by numpy's BLAS (ndarray.dot reaches the same gemv as the
+        # operator @ for a matrix and a vector, with less overhead per call; a float sum would not give its bits,
+        # as the gemv may fuse multiply-adds), then the sum entry by entry.
+        p0, p1, p2 = np.array(mass).reshape(3, 3).dot(acc).tolist()
+        return np.array([p0 + b0, p1 + b1, p2 + b2])
 
 
 def _cholesky_solve_floats(m: list[list[float]], b: list[float], q: Sequence[float]) -> list[float]:
@@ -927,33 +1008,36 @@ class CoSimulation:
             return 0
         loop, prm, cpl, maps, state, drv, scratch = plan
         rows = self._quiet_rows
-        if not rows or rows[0].base is not drv:
-            # One view per drive, kept: a drive writes its constants into a row only when the row object changes.
-            rows = self._quiet_rows = [drv[i] for i in range(len(self.drives))]
+        if not rows or rows[0].obj.base is not drv:
+            # One memoryview of each drive's row, kept: a drive writes its constants into a row only when the row
+            # object (or what they come from) changes, and fills and reads a memoryview with a struct call a block.
+            rows = self._quiet_rows = [memoryview(drv[i]) for i in range(len(self.drives))]
         ticks = max_ticks
         for drive, row in zip(self.drives, rows):
             ticks = drive.begin_quiet_ticks(now_us, ticks, row)  # type: ignore[attr-defined]
             if ticks <= 0:
                 return 0
         n = self._n
-        state[:n * 2] = self._x
-        state[6:9] = self._theta
-        state[9:12] = self._omega
-        state[12:15] = self._alpha
-        rec = np.empty((ticks, 4 * n))
+        pack_state, rec, rec_bytes, unpack_torques = self._quiet_buffers
+        pack_state(state, 0, *self._x, *self._theta, *self._omega, *self._alpha)  # n == 3: 15 floats
+        if ticks > rec.shape[0]:  # never: a stretch stops before the next whole millisecond
+            return 0
         ran = int(loop(prm, cpl, maps, state, drv, scratch, rec, ticks, self._clamped, self._step_s, _TICK_S))
         if ran == 0:
             return 0
-        for i, drive in enumerate(self.drives):
-            drive.end_quiet_ticks(now_us, ran, drv[i].tolist())  # type: ignore[attr-defined]
+        for drive, row in zip(self.drives, rows):  # the rows the loop left its results in
+            drive.end_quiet_ticks(now_us, ran, row)  # type: ignore[attr-defined]
         values = state.tolist()
         self._x = values[: 2 * n]
         self._theta = values[6:9]
         self._omega = values[9:12]
         self._alpha = values[12:15]
-        self._motor_torque = rec[ran - 1, 2 * n : 3 * n].tolist()
-        if self._recorder is not None:
-            self._recorder.extend(range(now_us + TICK_US, now_us + (ran + 1) * TICK_US, TICK_US), rec[:ran])
+        width = 4 * n * 8  # bytes a record row
+        self._motor_torque = list(unpack_torques(rec_bytes, (ran - 1) * width + 2 * n * 8))
+        recorder = self._recorder
+        if recorder is not None:  # _Recorder.extend, without its checks (the rows are C-contiguous float64)
+            recorder._times.extend(range(now_us + TICK_US, now_us + (ran + 1) * TICK_US, TICK_US))
+            recorder._rows.frombytes(rec_bytes[: ran * width])
         self._next_tick_us = now_us + ran * TICK_US
         return ran
 
@@ -977,11 +1061,20 @@ class CoSimulation:
             return ()
         if not all(callable(getattr(d, "begin_quiet_ticks", None)) for d in self.drives):
             return ()
+        import struct
+
         from epos.drive import QUIET_FIELDS
 
         step, prm, cpl = offered
         maps = np.array([[1.0 if m[0] else 0.0, m[1], m[2]] for m in self.coupling._float_maps])
         drv = np.zeros((3, QUIET_FIELDS))
+        # For run_quiet_ticks: the plant's state in (x, theta, omega, alpha: 15 floats) in one call; the record rows
+        # (a stretch never reaches the next whole millisecond: 10 ticks at most), their bytes, and the motor torques
+        # of one of them (columns 6-8).
+        rec = np.zeros((1000 // TICK_US, 12))
+        self._quiet_buffers = (
+            struct.Struct("=15d").pack_into, rec, memoryview(rec).cast("B"), struct.Struct("=3d").unpack_from,
+        )  # fmt: skip
         return (loops[step], prm, cpl, maps, np.zeros(15), drv, np.zeros_like(drv))
 
     def _derivatives_floats(self, t_s: float, x: list[float], motor_torque: Sequence[float]) -> list[float]:

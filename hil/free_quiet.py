@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from epos.drive import FREE_QUIET_FIELDS, QUIET_FIELDS, SLOW_TICK_US, TICK_US, EposDrive
+from epos.drive import FREE_QUIET_FIELDS, SLOW_TICK_US, TICK_US, EposDrive
 
 __all__ = ["FreeQuietGroup"]
 
@@ -116,9 +116,10 @@ class FreeQuietGroup:
     quiet_ticks : bool or None
         As the parameter; may be changed between ticks.
     min_ticks : int
-        The shortest stretch worth running here (default 2): handing the drives' state over costs about as
-        much as one tick of the drives' own (some 5 us per drive and stretch), so a single tick is left to the
-        ordinary way. The results are the same bits whatever it is.
+        The shortest stretch worth running here (default 2): handing the drives' state over (``begin_quiet_ticks``
+        and ``end_quiet_ticks``, which rewrite a row's constant columns only when they change) still costs about
+        as much as one tick of the drives' own, so a single tick is left to the ordinary way. The results are the
+        same bits whatever it is.
     """
 
     min_ticks: int = 2
@@ -129,8 +130,9 @@ class FreeQuietGroup:
         n = len(self.ports)
         self._drv = np.zeros((n, FREE_QUIET_FIELDS))
         self._scratch = np.zeros_like(self._drv)
-        # One view per drive, kept: a drive writes its constants into a row only when the row object changes.
-        self._rows = [self._drv[i] for i in range(n)]
+        # One memoryview per drive's row, kept: a drive writes its constants into a row only when the row object
+        # (or what they come from) changes, and fills and reads a memoryview of float64 with a struct call a block.
+        self._rows = [memoryview(self._drv[i]) for i in range(n)]
         self._loop: QuietLoop | None = None  # the kernel, once it is ready
         if quiet_ticks is not False:
             if _jit_expected():
@@ -205,10 +207,8 @@ class FreeQuietGroup:
             ticks = drive.begin_quiet_ticks(now_us, ticks, row)
             if ticks <= 0:
                 return 0
-        drv = self._drv
-        ran = int(loop(drv, self._scratch, ticks))
+        ran = int(loop(self._drv, self._scratch, ticks))
         if ran:
-            # end_quiet_ticks reads the QUIET_LAYOUT columns only (the free shaft's own are constants).
-            for drive, row in zip(self.ports, drv[:, :QUIET_FIELDS].tolist()):
+            for drive, row in zip(self.ports, self._rows):  # the rows the kernel left its results in
                 drive.end_quiet_ticks(now_us, ran, row)
         return ran

@@ -654,6 +654,20 @@ class DeltaRobot(Plant):
             return mass, (cor[0] + grav[0], cor[1] + grav[1], cor[2] + grav[2])  # only reached if nothing raised
         return ((m[0], m[1], m[2]), (m[1], m[3], m[4]), (m[2], m[4], m[5])), bias
 
+    def mass_and_bias_kernel(self) -> tuple[Any, tuple[float, ...]] | None:
+        """``M`` and ``c + g`` in one compiled call for a host's model (:class:`hil.cosim.CoupledPlant`): ``(fn, params)``.
+
+        ``fn(params, q0, q1, q2, qd0, qd1, qd2)`` is :func:`plant.kernels.delta_mass_and_bias`: ``(status, upper
+        triangle of M, c + g)`` with the bits of :meth:`dynamics_terms` (and of :meth:`mass_and_bias_floats`) at a
+        finite state; where ``status`` is not ``kernels.OK`` the caller takes :meth:`dynamics_terms`, which raises.
+        ``None`` for a subclass that overrides either of those two methods: the kernel would not see it.
+        """
+        cls = type(self)
+        if (cls.mass_and_bias_floats is not DeltaRobot.mass_and_bias_floats
+                or cls.dynamics_terms is not DeltaRobot.dynamics_terms):  # fmt: skip
+            return None
+        return kernels.delta_mass_and_bias, self._kernel_params
+
     def coupled_midpoint_kernel(self) -> tuple[Any, tuple[float, ...]] | None:
         """The compiled plant step of :class:`hil.cosim.CoSimulation` for this robot: ``(step, params)``.
 

@@ -33,6 +33,7 @@ Everything is SI: m, kg, kg m^2, rad, rad/s, N m, V, A, ohm, H.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Any, Literal, Union
@@ -1065,6 +1066,25 @@ class RrrArm(_RrrKinematics):
         h = chain._rnea_code(*trig, *qd, *([0.0] * n), 1.0, pl)
         mass = tuple(tuple(0.5 * (cols[j * n + i] + cols[i * n + j]) for j in range(n)) for i in range(n))
         return mass, tuple(h)
+
+    def mass_and_bias_kernel(self) -> tuple[Any, tuple[float, ...]] | None:
+        """``M`` and ``c + g`` in one compiled call for a host's model (:class:`hil.cosim.CoupledPlant`): ``(fn, params)``.
+
+        ``fn(params, q0, q1, q2, qd0, qd1, qd2)`` is the ``terms`` of the module that
+        :func:`plant.rrr_kernels.midpoint_kernel` generates from the chain's traced recursion (what its step
+        calls): ``(OK, upper triangle of M, c + g)``, with the bits of :meth:`mass_and_bias_floats` and of
+        :meth:`mass_matrix_and_bias` at a finite state; ``params`` are :meth:`coupled_midpoint_kernel`'s. ``None``
+        where that is ``None``, or for a subclass that overrides :meth:`mass_matrix_and_bias`.
+        """
+        if type(self).mass_matrix_and_bias is not RrrArm.mass_matrix_and_bias:
+            return None
+        offered = self.coupled_midpoint_kernel()
+        if offered is None:
+            return None
+        step, params = offered
+        module = sys.modules.get(getattr(step, "__module__", ""))
+        terms = getattr(module, "terms", None)
+        return (terms, params) if callable(terms) else None
 
     def coupled_midpoint_kernel(self) -> tuple[Any, tuple[float, ...]] | None:
         """The compiled plant step of :class:`hil.cosim.CoSimulation` for this arm: ``(step, params)``.

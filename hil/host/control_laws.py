@@ -32,7 +32,8 @@ model without task-space dynamics of its own (``hil.cosim.CoupledPlant``, the ro
 floats, from one evaluation of the plant's terms and its ``jacobian_dot`` (one pass,
 ``RehabPlatform.task_terms_floats``, where the plant offers it: the same bits) (``fast=True``, the default; equal
 to the numpy evaluation through :func:`task_space_terms` to rounding, ``fast=False`` gives the latter), and
-:class:`PdComputedTorque` forms its ``u`` on floats (the same bits).
+:class:`PdComputedTorque` forms its ``u`` on floats and hands it to ``CoupledPlant.inverse_dynamics_floats`` where
+the model is one (the plant's compiled ``M`` and ``c + g``; the same bits).
 """
 
 from __future__ import annotations
@@ -777,6 +778,14 @@ class PdComputedTorque:
         if np.any(np.asarray(self.kp) < 0.0) or np.any(np.asarray(self.kd) < 0.0):
             raise ValueError(f"PdComputedTorque: kp and kd must be >= 0, got {kp!r}, {kd!r}")
         self.friction = _friction(friction, self.n_joints)
+        # The model's inverse dynamics on floats where it has one (hil.cosim.CoupledPlant.inverse_dynamics_floats:
+        # the bits of its inverse_dynamics), unless a subclass overrides inverse_dynamics without it; kept with the
+        # model it belongs to (the attribute ``model`` may be replaced).
+        self._inverse_floats: tuple[Plant, Any] | None = None
+        cls = type(model)
+        owner = next((c for c in cls.__mro__ if "inverse_dynamics_floats" in vars(c)), None)
+        if owner is not None and getattr(cls, "inverse_dynamics", None) is getattr(owner, "inverse_dynamics", None):
+            self._inverse_floats = (model, model.inverse_dynamics_floats)  # type: ignore[attr-defined]
 
     def reset(self) -> None:
         """Nothing to reset (the law has no state)."""
@@ -794,11 +803,13 @@ class PdComputedTorque:
             kp, kd = self.kp, self.kd
             kp = [kp] * n if isinstance(kp, float) else np.asarray(kp, dtype=float).tolist()
             kd = [kd] * n if isinstance(kd, float) else np.asarray(kd, dtype=float).tolist()
-            u = [
-                a + gd * (vd - v) + gp * (pd - p)
-                for a, gd, vd, v, gp, pd, p in zip(ar, kd, vr, qdv.tolist(), kp, pr, qv.tolist())
-            ]
-            tau = self.model.inverse_dynamics(qv, qdv, np.array(u))
+            ql, qdl = qv.tolist(), qdv.tolist()
+            u = [a + gd * (vd - v) + gp * (pd - p) for a, gd, vd, v, gp, pd, p in zip(ar, kd, vr, qdl, kp, pr, ql)]
+            inverse = self._inverse_floats
+            if inverse is not None and inverse[0] is self.model:
+                tau = inverse[1](ql, qdl, np.array(u))
+            else:
+                tau = self.model.inverse_dynamics(qv, qdv, np.array(u))
         else:
             tau = pd_computed_torque(
                 self.model, qv, qdv, reference.position, reference.velocity, reference.acceleration, self.kp, self.kd

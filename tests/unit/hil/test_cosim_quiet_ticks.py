@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -22,11 +23,13 @@ from canopen_dict import eds_path
 from epos import DriveConfig, EposDrive
 from epos.cia402.words import State402
 from epos.drive import QUIET_FIELDS, QUIET_LAYOUT
+from hil.cosim import CoSimulation, seed003_coupling
 from hil.host import epos2
 from hil.host.lockstep import LockstepNetwork
 from hil.scenario import load_scenario
 from hil.scheduler import Scheduler
 from plant._jit import JIT_ENABLED
+from plant.rehab_platform import make_plant
 
 ROOT = Path(__file__).resolve().parents[3]
 KERNELS = (ck.drive_current_tick, getattr(ck.drive_current_tick, "py_func", ck.drive_current_tick))
@@ -285,3 +288,107 @@ def test_quiet_ticks_are_on_by_default_only_where_the_kernels_compile() -> None:
     assert bool(cosim._make_quiet_plan()) is JIT_ENABLED
     cosim.quiet_ticks = True
     assert cosim.run_quiet_ticks(cosim.now_us, 5) == 0  # held (clamped), the drives not even booted
+
+
+# -- constants that change between stretches ----------------------------------------------------------------------
+
+_RETUNE_CYCLE = 15  # new current gains and current limits over SDO, before this cycle's PDOs
+_THERMAL_CYCLE = 30  # a new thermal time constant of the winding (the I2t decay)
+
+
+def _retuned_run(quiet: bool) -> tuple[Any, list[tuple[Any, ...]], int, list[tuple[int, int]], list[int]]:
+    """Seed 003's platform held by three drives over a 2 ms SYNC cycle, retuned over SDO twice on the way.
+
+    Returns the history, the drives' snapshots after every cycle, the quiet ticks run, when (node, time) a drive
+    wrote the constant columns of its row, and the times of the two retunings.
+    """
+    drives = [EposDrive(n) for n in (1, 2, 3)]
+    cosim = CoSimulation(drives, seed003_coupling(), make_plant(), clamped=True)
+    cosim.quiet_ticks = quiet  # True: also with the Python loop where numba is off (EPOS_HIL_NO_JIT)
+    counted = [0]
+    inner = cosim.run_quiet_ticks
+
+    def counting(now_us: int, max_ticks: int) -> int:
+        ran = inner(now_us, max_ticks)
+        counted[0] += ran
+        return ran
+
+    cosim.run_quiet_ticks = counting  # type: ignore[method-assign]
+    writes: list[tuple[int, int]] = []
+    write_constants = EposDrive._write_quiet_constants
+
+    def logged(drive: EposDrive, *args: Any) -> None:
+        writes.append((drive.node_id, drive.next_deadline_us() or 0))
+        write_constants(drive, *args)
+
+    network = LockstepNetwork(cosim.make_scheduler())
+    nodes = {}
+    for drive in drives:
+        drive._write_quiet_constants = logged.__get__(drive)  # type: ignore[method-assign]
+        node = BaseNode402(drive.node_id, eds_path())
+        network.add_node(node)
+        nodes[drive.node_id] = node
+    network.run_for(100)
+    for node in nodes.values():
+        node.sdo[0x60F6][1].raw = 644
+        node.sdo[0x60F6][2].raw = 2236
+        epos2.apply_pdo_layout(node, epos2.CURRENT_MODE_SYNC)
+        epos2.set_operation_mode(node, epos2.MaxonMode.CURRENT)
+        node.nmt.state = "OPERATIONAL"
+        epos2.enable(node, halt=False)
+    cosim.release()
+    setpoints_ma = (300, -250, 2600)  # node 3's above its continuous limit: the I2t limit acts
+    snapshots = []
+    marks = []
+    for cycle in range(45):
+        if cycle == _RETUNE_CYCLE:
+            marks.append(network.now_us)
+            for node in nodes.values():
+                node.sdo[0x60F6][1].raw = 500
+                node.sdo[0x60F6][2].raw = 1700
+                node.sdo[0x6410][1].raw = 1500  # continuous current limit, mA
+                node.sdo[0x6410][2].raw = 3000  # output (peak) current limit, mA
+        if cycle == _THERMAL_CYCLE:
+            marks.append(network.now_us)
+            for node in nodes.values():
+                node.sdo[0x6410][5].raw = 3  # thermal time constant of the winding, 0.3 s
+        start_us = network.now_us
+        for node_id, setpoint in zip(nodes, setpoints_ma):
+            rpdo = nodes[node_id].rpdo[1]
+            rpdo[0x6040].raw = 0x000F
+            rpdo[0x2030].raw = setpoint
+            rpdo.transmit()
+        network.sync.transmit()
+        network.run_until(start_us + 2000)
+        snapshots.append(tuple(_drive_snapshot(d) for d in drives))
+    network.disconnect()
+    return cosim.history(), snapshots, counted[0], writes, marks
+
+
+def _drive_snapshot(drive: EposDrive) -> tuple[Any, ...]:
+    """What the quiet ticks hand back, floats as their bits."""
+    floats = (
+        drive.motor.current_a, drive.motor.omega_rad_s, drive.motor.angle_rad, drive.current_averager.current_a,
+        drive.current_controller.integrator_v, drive.i2t.mean_square_a2, drive.current_sample_a,
+        drive.current_demand_a, drive.regulator_demand_a, drive._current_limit_a, drive.motor_torque_nm,
+    )  # fmt: skip
+    return (
+        np.array(floats).tobytes(), drive.current_controller.saturated, drive.power_stage.saturated,
+        drive.i2t.active, drive._next_tick_us, drive.state_machine.state,
+    )  # fmt: skip
+
+
+def test_gains_and_limits_changed_over_sdo_between_stretches_give_the_same_bits() -> None:
+    plain_history, plain, none, _, _ = _retuned_run(False)
+    history, fast, quiet_ticks, writes, marks = _retuned_run(True)
+    assert none == 0 and quiet_ticks > 0.5 * 45 * 20
+    assert fast == plain
+    for name in ("t_us", "q", "qd", "motor_torque_nm", "joint_torque"):
+        np.testing.assert_array_equal(getattr(history, name), getattr(plain_history, name), err_msg=name)
+    # Each drive wrote its constants again in the stretches after each retuning, and only a few times in all
+    # (its first stretch, the configuration, the I2t decay at its first powered stretch): not at every stretch.
+    for node in (1, 2, 3):
+        times = [t for n, t in writes if n == node]
+        assert len(times) <= 6
+        for mark in marks:
+            assert any(mark < t < mark + 2000 for t in times)

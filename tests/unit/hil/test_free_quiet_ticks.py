@@ -197,9 +197,10 @@ def _snapshot(drive: EposDrive) -> tuple[Any, ...]:
 
 
 def _run_script(
-    quiet: bool, *, loop: Any = None, medium: Any = None
+    quiet: bool, *, loop: Any = None, medium: Any = None, script: dict[int, list[CanFrame]] | None = None
 ) -> tuple[list[CanFrame], list[list[tuple[Any, ...]]], int]:
-    """The script on three drives; the frames sent, the drives' snapshots at every script time, the quiet ticks run."""
+    """The script (default :func:`_script`) on three drives; the frames sent, the drives' snapshots at every script
+    time, the quiet ticks run."""
     drives = _drives()
     sent: list[CanFrame] = []
     scheduler = Scheduler(drives, TICK_US, sink=sent.append, medium=medium, quiet_ticks=quiet)
@@ -218,7 +219,7 @@ def _run_script(
 
         group.run_quiet_ticks = counting  # type: ignore[method-assign]
     snapshots = []
-    for t_us, frames in sorted(_script().items()):
+    for t_us, frames in sorted((script or _script()).items()):
         scheduler.run_until(t_us)
         snapshots.append([_snapshot(d) for d in drives])
         for frame in frames:
@@ -259,6 +260,31 @@ def test_a_run_on_a_timed_medium_gives_the_same_frames_and_states() -> None:
     fast = _run_script(True, medium=SimBus())
     assert fast[2] > 0.5 * _END_US / TICK_US
     assert fast[0] == plain[0] and fast[1] == plain[1]
+
+
+def _retuned_script() -> dict[int, list[CanFrame]]:
+    """:func:`_script` with the drives retuned over SDO on the way: new current gains and current limits between
+    two bursts, a new thermal time constant in the middle of a burst (between whole milliseconds)."""
+    script = _script()
+    for t_us, writes in (
+        (90_000, ((0x60F6, 1, 500, 2), (0x60F6, 2, 1700, 2), (0x6410, 1, 1500, 2), (0x6410, 2, 3000, 2))),
+        (135_600, ((0x6410, 5, 3, 2),)),
+    ):
+        for k, write in enumerate(writes):
+            script.setdefault(t_us + k * TICK_US, []).extend(_sdo(n, *write) for n in (1, 2, 3))
+    return script
+
+
+@pytest.mark.parametrize("kind", ["compiled", "python"])
+def test_gains_and_limits_changed_over_sdo_between_stretches_give_the_same_bits(kind: str) -> None:
+    # The constant columns of a drive's row are written again only when what they come from changed: here the
+    # SDO writes change them between stretches, and the quiet run must follow as ticking one by one does.
+    plain = _run_script(False, script=_retuned_script())
+    sent, snapshots, quiet = _run_script(True, loop=LOOPS[kind], script=_retuned_script())
+    assert quiet > 0.6 * _END_US / TICK_US
+    assert sent == plain[0]
+    assert snapshots == plain[1]
+    assert sent != _run_script(False)[0]  # the retuning shows in what the drives send
 
 
 # -- one drive tick -----------------------------------------------------------------------------------------------
@@ -416,6 +442,46 @@ def test_a_drive_takes_only_the_row_of_its_own_shaft() -> None:
     assert external.begin_quiet_ticks(1000, 5, np.zeros(QUIET_FIELDS)) == 0  # the 1 kHz tick is never quiet
     free.advance(now - now % 1000 + 900)
     assert free.begin_quiet_ticks(free.next_deadline_us(), 5, np.zeros(FREE_QUIET_FIELDS)) == 0  # nor here
+
+
+def test_a_drive_writes_its_constants_again_only_when_they_change() -> None:
+    drive = _enabled_free_drive(DriveConfig(load_torque_nm=0.0))
+    now = drive.next_deadline_us()
+    row = np.zeros(FREE_QUIET_FIELDS)
+    kp, load = FREE_QUIET_LAYOUT.index("kp"), FREE_QUIET_LAYOUT.index("load_torque_nm")
+    assert drive.begin_quiet_ticks(now, 5, row) > 0
+    gain = row[kp]
+    assert gain == drive.current_controller.sample_gains[0]
+    row[kp] = row[load] = 99.0  # what a drive does not write again shows
+    assert drive.begin_quiet_ticks(now, 5, row) > 0
+    assert row[kp] == row[load] == 99.0
+    # Another row object gets all its columns; the same values as a list.
+    fresh = np.zeros(FREE_QUIET_FIELDS)
+    listed = [0.0] * FREE_QUIET_FIELDS
+    assert drive.begin_quiet_ticks(now, 5, fresh) > 0 and drive.begin_quiet_ticks(now, 5, listed) > 0
+    assert fresh[kp] == gain and fresh.tolist() == listed
+    # A new gain, a new load torque (even one that differs only in the sign of zero): written again.
+    drive.current_controller.set_gains(1.5, 200.0)
+    drive.load_torque_nm = -0.0
+    assert drive.begin_quiet_ticks(now, 5, fresh) > 0
+    assert fresh[kp] == 1.5 and math.copysign(1.0, fresh[load]) == -1.0
+
+
+def test_a_drive_takes_its_state_back_from_its_row_or_a_copy() -> None:
+    states = []
+    for copy in (False, True):
+        drive = _enabled_free_drive(DriveConfig())
+        now = drive.next_deadline_us()
+        drv = np.zeros((1, FREE_QUIET_FIELDS))
+        row = memoryview(drv[0])
+        ticks = drive.begin_quiet_ticks(now, 5, row)
+        assert ticks > 0
+        ran = dk.free_quiet_ticks(drv, np.zeros_like(drv), ticks)
+        assert ran == ticks
+        drive.end_quiet_ticks(now, ran, drv[0].tolist() if copy else row)
+        states.append(_snapshot(drive))
+        assert type(drive.motor.current_a) is float and type(drive.i2t.mean_square_a2) is float
+    assert states[0] == states[1]
 
 
 # -- the scheduler ------------------------------------------------------------------------------------------------
