@@ -136,7 +136,7 @@ def main() -> None:
         help="remote (default): python-can-remote hosted by the emulator on 127.0.0.1; socketcan:IFACE: both "
         "processes on that SocketCAN interface, e.g. socketcan:vcan0 (in the VM of run-in-vcan-vm.sh)",
     )  # fmt: skip
-    parser.add_argument("--batch-us", type=int, metavar="US", help="passed to the emulator (emulate --batch-us; its default 200)")
+    parser.add_argument("--batch-us", type=int, metavar="US", help="passed to the emulator (emulate --batch-us; its default 1000)")
     args = parser.parse_args()
     if not args.seconds > 0:
         parser.error("--seconds must be positive")
@@ -214,7 +214,7 @@ def main() -> None:
           f"{lost} unanswered; SYNC-to-last-TxPDO p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {worst:.3f} ms")
     print(f"  emulator: {emulator.lines[-1] if emulator.lines else '(no output)'}")
     print(result_line(
-        "realtime_remote", bus=args.bus, batch_us=args.batch_us or 200, seconds=args.seconds, cycles=n, empty_missed=empty_missed, sync_missed=sync_missed,
+        "realtime_remote", bus=args.bus, batch_us=args.batch_us or 1000, seconds=args.seconds, cycles=n, empty_missed=empty_missed, sync_missed=sync_missed,
         reply_late=reply_late, lost=lost, latency_p50_ms=p50, latency_p99_ms=p99, latency_max_ms=worst,
         emulator_overruns=overruns,
     ))  # fmt: skip

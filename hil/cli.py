@@ -226,8 +226,8 @@ def _build_parser() -> argparse.ArgumentParser:
     emulate.add_argument(
         "--batch-us", type=_batch_arg, metavar="US",
         help="in real time, how far simulation time may lead the wall clock: the ticks due run in batches of this "
-        "much (default 200 with --nodes, 1000 with --scenario; larger: fewer wake-ups and longer compiled "
-        "stretches on a loaded machine, frames stamped up to that much later)",
+        "much (default 1000: ten ticks; smaller: frames from the host stamped closer to their arrival, more "
+        "wake-ups and shorter compiled stretches of ticks)",
     )  # fmt: skip
     emulate.add_argument(
         "--supply-voltage",
@@ -452,7 +452,7 @@ def _emulate(args: argparse.Namespace) -> int:
                           f"{stats.get('syncs', 'the')} SYNC cycles", flush=True)  # fmt: skip
                     return 0
             else:
-                stats = run_realtime(bus, drives, duration_s=args.duration, batch_us=args.batch_us or 200)
+                stats = run_realtime(bus, drives, duration_s=args.duration, batch_us=args.batch_us or 1000)
         finally:
             bus.shutdown()
     finally:

@@ -120,7 +120,7 @@ def test_cli_help_documents_specs(capsys: pytest.CaptureFixture[str]) -> None:
     assert "--serve-remote" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("argv, batch_us", [([], 200), (["--batch-us", "1000"], 1000)])
+@pytest.mark.parametrize("argv, batch_us", [([], 1000), (["--batch-us", "200"], 200)])
 def test_cli_emulate_batch_reaches_the_loop(argv: list[str], batch_us: int, monkeypatch: pytest.MonkeyPatch) -> None:
     import hil.cli as cli
 
