@@ -13,14 +13,13 @@ protocol) frames take their bit time on the wire, contend in arbitration and may
 
 from __future__ import annotations
 
-import dataclasses
 import operator
 from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any, Final, NamedTuple, Protocol, TypeAlias, runtime_checkable
 
 from epos.drive import TICK_US, EposDrive
-from epos.frames import CanFrame
+from epos.frames import CanFrame, new_frame
 
 __all__ = [
     "HOST",
@@ -503,23 +502,10 @@ class Scheduler:
         }
 
 
-_CANFRAME_FIELDS: Final = ("can_id", "data", "rtr", "extended", "dlc", "timestamp_us", "error")
-
-
 def restamped(frame: CanFrame, t_us: int) -> CanFrame:
-    """A copy of ``frame`` with ``timestamp_us = t_us``: ``dataclasses.replace`` at a sixth of its cost.
-
-    ``CanFrame`` has no ``__post_init__``, so building it from its fields is what ``replace`` does; if its
-    fields ever change, this falls back to ``replace``.
-    """
-    if _FAST_RESTAMP:
-        return CanFrame(frame.can_id, frame.data, frame.rtr, frame.extended, frame.dlc, t_us, frame.error)
-    return dataclasses.replace(frame, timestamp_us=t_us)
-
-
-_FAST_RESTAMP: Final = (
-    tuple(f.name for f in dataclasses.fields(CanFrame)) == _CANFRAME_FIELDS and not hasattr(CanFrame, "__post_init__")
-)
+    """A copy of ``frame`` with ``timestamp_us = t_us`` (``dataclasses.replace``, built with
+    :func:`epos.frames.new_frame` at a fraction of its cost)."""
+    return new_frame(frame.can_id, frame.data, frame.rtr, frame.extended, frame.dlc, t_us, frame.error)
 
 
 def _stamped(frame: CanFrame, t_us: int) -> CanFrame:

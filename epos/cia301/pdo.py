@@ -43,7 +43,7 @@ from canopen_dict.indices import ODIndex, PdoCommunicationSub
 from canopen_dict.spec import EntrySpec, Value
 
 from ..errors import ConfigError, DictionaryError
-from ..frames import CanFrame, is_restricted_can_id
+from ..frames import CanFrame, is_restricted_can_id, new_frame
 from ..objdict import ObjectStore
 from .nmt import NmtState
 from .sdo_abort import SdoAbort, SdoAbortError
@@ -507,7 +507,7 @@ class PdoService:
             # Sampled and sent one after the other (what `_transmit` does without an event), in number order.
             for tpdo, can_id, codec, getters in self._sync_tx:
                 tpdo.last_data = data = _pack(codec, getters)
-                frames.append(CanFrame(can_id, data, timestamp_us=now_us))
+                frames.append(new_frame(can_id, data, False, False, None, now_us, False))
         return frames
 
     def advance(self, now_us: int, operational: bool) -> list[CanFrame]:

@@ -1331,21 +1331,10 @@ class PdoValues:
         pdo_map = self.pdo_map
         if pdo_map.map is not self._source or len(self._source) != self._count:  # _current(), inline: per frame
             self._bind()
-        try:
-            writer = self._writers[index]
-        except KeyError:
-            raise KeyError(f"0x{index:04X} is not mapped in {pdo_map.name}") from None
-        if writer is not None:
-            packer, offset, low, high, real = writer
-            if (type(value) is int or (real and type(value) is float)) and low <= value <= high:
-                try:
-                    packer.pack_into(pdo_map.data, offset, value)
-                except (struct.error, TypeError):
-                    pass  # out of the type's range, or no room: .raw raises canopen's error
-                else:
-                    pdo_map.update()
-                    return
-        self._variables[self._slots[index]].raw = value
+        if self._pack(index, value):
+            pdo_map.update()
+        else:
+            self._variables[self._slots[index]].raw = value
 
     def write_values(self, items: Sequence[tuple[int, int | float]]) -> None:
         """:meth:`write` of each ``(index, value)`` in turn, with one ``pdo_map.update()`` after them.
@@ -1361,29 +1350,40 @@ class PdoValues:
         pdo_map = self.pdo_map
         if pdo_map.map is not self._source or len(self._source) != self._count:
             self._bind()
-        writers = self._writers
         packed = False
-        for index, value in items:
-            try:
-                writer = writers[index]
-            except KeyError:
-                if packed:
-                    pdo_map.update()
-                raise KeyError(f"0x{index:04X} is not mapped in {pdo_map.name}") from None
-            if writer is not None:
-                packer, offset, low, high, real = writer
-                if (type(value) is int or (real and type(value) is float)) and low <= value <= high:
-                    try:
-                        packer.pack_into(pdo_map.data, offset, value)
-                    except (struct.error, TypeError):
-                        pass  # out of the type's range, or no room: .raw raises canopen's error
-                    else:
-                        packed = True
-                        continue
-            self._variables[self._slots[index]].raw = value
-        if packed:
-            pdo_map.update()
+        try:
+            for index, value in items:
+                if self._pack(index, value):
+                    packed = True
+                else:
+                    self._variables[self._slots[index]].raw = value
+        finally:
+            if packed:
+                pdo_map.update()
 
+    def _pack(self, index: int, value: int | float) -> bool:
+        """Pack ``value`` into the map's data where the struct path applies; False: it must go through ``.raw``
+        (canopen's own encoding and errors).
+
+        Raises
+        ------
+        KeyError
+            An object the map does not hold.
+        """
+        try:
+            writer = self._writers[index]
+        except KeyError:
+            raise KeyError(f"0x{index:04X} is not mapped in {self.pdo_map.name}") from None
+        if writer is None:
+            return False
+        packer, offset, low, high, real = writer
+        if not ((type(value) is int or (real and type(value) is float)) and low <= value <= high):
+            return False
+        try:
+            packer.pack_into(self.pdo_map.data, offset, value)
+        except (struct.error, TypeError):
+            return False  # out of the type's range, or no room: .raw raises canopen's error
+        return True
 
 # -- parameter files --------------------------------------------------------------------------------
 

@@ -30,12 +30,11 @@ let simulated time pass between commands. Do not start canopen's periodic servic
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 from collections.abc import Callable
 
 import canopen
 
-from epos.frames import CanFrame
+from epos.frames import CanFrame, new_frame
 
 from ..scheduler import Scheduler
 
@@ -48,48 +47,6 @@ DEFAULT_SETTLE_LIMIT_US = 100_000
 
 class LockstepSettleError(RuntimeError):
     """The timed medium did not empty within the settle limit after a frame was sent."""
-
-
-def _frame_maker() -> Callable[[int, bytes, bool, int], CanFrame]:
-    """``make(can_id, data, rtr, timestamp_us)``, equal to ``CanFrame(can_id, data, rtr=rtr, timestamp_us=...)``.
-
-    A host sends four frames per cycle at 1 kHz; the frozen dataclass's ``__init__`` costs about twice what
-    filling its slots does. The slots are filled directly only while ``CanFrame`` is the plain slotted
-    dataclass whose fields and defaults this knows (no ``__post_init__``); otherwise its constructor is called.
-    """
-    expected = (("can_id", None), ("data", b""), ("rtr", False), ("extended", False), ("dlc", None),
-                ("timestamp_us", 0), ("error", False))  # fmt: skip
-    fields = tuple(
-        (f.name, None if f.default is dataclasses.MISSING else f.default) for f in dataclasses.fields(CanFrame)
-    )
-    plain = (
-        fields == expected
-        and "__slots__" in vars(CanFrame)
-        and not hasattr(CanFrame, "__post_init__")
-        and all(type(vars(CanFrame).get(name)).__name__ == "member_descriptor" for name, _ in fields)
-    )
-    if not plain:
-        return lambda can_id, data, rtr, timestamp_us: CanFrame(can_id, data, rtr=rtr, timestamp_us=timestamp_us)
-    new = object.__new__
-    set_id, set_data, set_rtr, set_extended, set_dlc, set_time, set_error = (
-        vars(CanFrame)[name].__set__ for name, _ in fields
-    )
-
-    def make(can_id: int, data: bytes, rtr: bool, timestamp_us: int) -> CanFrame:
-        frame = new(CanFrame)
-        set_id(frame, can_id)
-        set_data(frame, data)
-        set_rtr(frame, rtr)
-        set_extended(frame, False)
-        set_dlc(frame, None)
-        set_time(frame, timestamp_us)
-        set_error(frame, False)
-        return frame
-
-    return make
-
-
-_make_frame = _frame_maker()
 
 
 class LockstepNetwork(canopen.Network):
@@ -158,7 +115,7 @@ class LockstepNetwork(canopen.Network):
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:  # type: ignore[override]
         """Put a frame on the bus and run the simulation until the drives have answered."""
         scheduler = self.scheduler
-        frame = _make_frame(int(can_id), bytes(data), bool(remote), scheduler.now_us)
+        frame = new_frame(int(can_id), bytes(data), bool(remote), False, None, scheduler.now_us, False)
         self.sent.append(frame)
         deferred = self._deferred
         if deferred is not None:

@@ -27,7 +27,7 @@ from hil.cosim import CoupledPlant, seed003_coupling
 from hil.host import control_laws as cl
 from hil.host.controller import _transmission_map
 from hil.host.epos2 import PdoValues
-from hil.host.lockstep import _make_frame
+from epos.frames import new_frame
 from hil.host.trajectories import Reference
 from plant.rehab_platform import RehabPlatform
 from plant.transmission import GearTransmission, LinearTransmission
@@ -183,14 +183,22 @@ def test_write_values_names_a_missing_object() -> None:
     assert struct.unpack("<H", bytes(pdo_map.data)) == (0x000F,)
 
 
-# -- the lockstep network's frames ------------------------------------------------------------------------
+# -- the frames built slot by slot (epos.frames.new_frame: the lockstep network's, restamped, sampled TPDOs) ----
 
 
 @pytest.mark.parametrize(
-    ("can_id", "data", "rtr", "t_us"), [(0x80, b"", False, 0), (0x201, b"\x0f\x00\x88\xff", False, 1200), (0x601, b"", True, 7)]
-)
-def test_the_networks_frames_are_canframes(can_id: int, data: bytes, rtr: bool, t_us: int) -> None:
-    made, built = _make_frame(can_id, data, rtr, t_us), CanFrame(can_id, data, rtr=rtr, timestamp_us=t_us)
+    ("can_id", "data", "rtr", "extended", "dlc", "t_us", "error"),
+    [(0x80, b"", False, False, None, 0, False), (0x201, b"\x0f\x00\x88\xff", False, False, None, 1200, False),
+     (0x601, b"", True, False, 4, 7, False), (0x1ABCDE, b"\x01", False, True, None, 9, False), (0, b"", False, False, None, 3, True)],
+)  # fmt: skip
+def test_new_frame_is_the_constructors_frame(
+    can_id: int, data: bytes, rtr: bool, extended: bool, dlc: int | None, t_us: int, error: bool
+) -> None:
+    assert tuple(f.name for f in dataclasses.fields(CanFrame)) == (
+        "can_id", "data", "rtr", "extended", "dlc", "timestamp_us", "error"
+    )  # fmt: skip  # the slots new_frame fills: a new field must be added there too
+    made = new_frame(can_id, data, rtr, extended, dlc, t_us, error)
+    built = CanFrame(can_id, data, rtr, extended, dlc, t_us, error)
     assert type(made) is CanFrame and made == built and hash(made) == hash(built)
     assert all(getattr(made, f.name) == getattr(built, f.name) for f in dataclasses.fields(CanFrame))
     with pytest.raises(dataclasses.FrozenInstanceError):
