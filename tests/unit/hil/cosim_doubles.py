@@ -116,3 +116,22 @@ class Flywheel(Plant):
 
     def potential_energy(self, q: Vector) -> float:
         return float(self.torque_nm * np.asarray(q)[0])
+
+
+def digest_without_jit(module: str) -> str:
+    """``module._digest()`` computed in a subprocess with ``EPOS_HIL_NO_JIT=1`` (the pure-Python kernels), after
+    checking that the JIT was off there: the reference a compiled run's digest must equal."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from plant import _jit
+
+    script = f"import plant._jit as j; from {module} import _digest; print(int(j.JIT_ENABLED), _digest())"
+    env = {**os.environ, _jit.NO_JIT_VARIABLE: "1"}
+    root = Path(__file__).resolve().parents[3]
+    out = subprocess.run([sys.executable, "-c", script], cwd=root, env=env, capture_output=True, text=True, check=True)
+    enabled, digest = out.stdout.split()
+    assert enabled == "0", "the subprocess ran with the JIT on"
+    return digest

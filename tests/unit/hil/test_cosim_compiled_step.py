@@ -9,10 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,7 +17,6 @@ from hypothesis import strategies as st
 
 from epos import MotorParameters
 from hil.cosim import CoSimulation, CoSimulationError, CoupledPlant, seed003_coupling
-from plant import _jit
 from plant.base import SingularityError, WorkspaceError
 from plant.delta_robot import DeltaParameters, DeltaRobot
 from plant.integrators import midpoint_step_floats
@@ -29,9 +24,8 @@ from plant.rehab_platform import RehabPlatform, make_plant
 from plant.rrr_arm import RrrArm
 from plant.transmission import Coupling, GearTransmission
 
-from .cosim_doubles import Flywheel, VoltageSourceDrive
+from .cosim_doubles import Flywheel, VoltageSourceDrive, digest_without_jit
 
-ROOT = Path(__file__).resolve().parents[3]
 PARAMS = MotorParameters.maxon_148867()
 VOLTAGES = ((1, 2.0), (2, -1.5), (3, 1.0))
 
@@ -160,14 +154,7 @@ def test_the_kernel_step_gives_the_bits_of_the_float_path(system: str) -> None:
 
 
 def test_a_cosimulation_gives_the_same_bits_compiled_in_pure_python_and_on_the_float_path() -> None:
-    script = (
-        "import plant._jit as j; from tests.unit.hil.test_cosim_compiled_step import _digest; "
-        "print(int(j.JIT_ENABLED), _digest())"
-    )
-    env = {**os.environ, _jit.NO_JIT_VARIABLE: "1"}
-    out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, capture_output=True, text=True, check=True)
-    enabled, pure = out.stdout.split()
-    assert enabled == "0"
+    pure = digest_without_jit("tests.unit.hil.test_cosim_compiled_step")
     compiled = _digest()
     assert compiled == pure
     assert compiled == _digest(compiled=False)

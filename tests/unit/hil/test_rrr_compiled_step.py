@@ -9,9 +9,6 @@ the directory cannot be written there is no kernel and the float path runs.
 from __future__ import annotations
 
 import hashlib
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,14 +17,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.cosim import CoSimulation, CoupledPlant
-from plant import _jit, rrr_kernels
+from plant import rrr_kernels
 from plant.integrators import midpoint_step_floats
 from plant.rrr_arm import RrrArm, RrrParameters, VoltageMotor
 from plant.transmission import Coupling
 
-from .cosim_doubles import VoltageSourceDrive
+from .cosim_doubles import VoltageSourceDrive, digest_without_jit
 
-ROOT = Path(__file__).resolve().parents[3]
 VOLTAGES = ((1, 0.4), (2, -0.3), (3, 0.2))
 Q0 = (0.0, 0.6, -0.9)  # bench/lockstep_cosim.py's pose
 
@@ -83,14 +79,7 @@ def test_the_kernel_step_gives_the_bits_of_the_float_path(
 
 
 def test_a_cosimulation_gives_the_same_bits_compiled_in_pure_python_and_on_the_float_path() -> None:
-    script = (
-        "import plant._jit as j; from tests.unit.hil.test_rrr_compiled_step import _digest; "
-        "print(int(j.JIT_ENABLED), _digest())"
-    )
-    env = {**os.environ, _jit.NO_JIT_VARIABLE: "1"}
-    out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, capture_output=True, text=True, check=True)
-    enabled, pure = out.stdout.split()
-    assert enabled == "0"
+    pure = digest_without_jit("tests.unit.hil.test_rrr_compiled_step")
     compiled = _digest()
     assert compiled == pure
     assert compiled == _digest(compiled=False)
