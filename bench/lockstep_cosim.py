@@ -16,8 +16,8 @@ The real-time factor is simulated seconds per wall second (above 1: faster than 
 (``deterministic=1``).
 
 ``--breakdown`` adds one run per system with its parts timed (plant step, drives, the rest of the coupled tick,
-the scheduler, the quiet ticks run at once by ``Scheduler.run_quiet``, the host), in microseconds of wall time
-per 100 us tick (averaged over all ticks, quiet or not).
+the scheduler, the quiet stretches run at once by ``CoSimulation.run_quiet_ticks``, the host), in microseconds of
+wall time per 100 us tick (averaged over all ticks, quiet or not).
 
 Run: ``.venv/bin/python bench/lockstep_cosim.py [--seconds 1.0] [--repeats 3] [--systems rehab,delta,rrr] [--breakdown]``
 """
@@ -144,10 +144,13 @@ def run_once(build: Callable[[], Bench], seconds: float) -> tuple[float, str]:
 
 def breakdown(build: Callable[[], Bench], seconds: float) -> dict[str, float]:
     """Wall time per 100 us tick (us) in the plant step, the drives' two tick halves, the rest of the coupled tick,
-    the rest of the scheduler's step, and the host (everything outside the scheduler), from one timed run.
+    the quiet stretches, the rest of the scheduler's work, and the host (everything outside the scheduler), from one
+    timed run.
 
-    Each part is wrapped in ``time.perf_counter_ns`` (about 0.3 us per call on top), so the parts add up to a
-    little more than an unwrapped run.
+    ``quiet`` is the time in ``CoSimulation.run_quiet_ticks`` (the drives' hand-over, the compiled stretch, and the
+    1 kHz tasks of a stretch that ends at a whole millisecond); ``plant``, ``drives`` and ``coupling`` are those of
+    the ticks run one by one. Each part is wrapped in ``time.perf_counter_ns`` (about 0.3 us per call on top), so
+    the parts add up to a little more than an unwrapped run.
     """
     import hil.cosim as cosim_module
     import hil.scheduler as scheduler_module
@@ -171,8 +174,10 @@ def breakdown(build: Callable[[], Bench], seconds: float) -> dict[str, float]:
     bench = build()
     wrap(cosim_module.CoSimulation, "_plant_step", "plant")
     wrap(cosim_module.CoSimulation, "_tick", "tick")
-    wrap(scheduler_module.Scheduler, "step", "step")
-    wrap(scheduler_module.Scheduler, "run_quiet", "quiet")
+    wrap(cosim_module.CoSimulation, "run_quiet_ticks", "quiet")
+    # The scheduler's two entry points (neither calls the other): a tick run one by one, or a stretch.
+    wrap(scheduler_module.Scheduler, "step", "scheduler")
+    wrap(scheduler_module.Scheduler, "run_quiet", "scheduler")
     wrap(EposDrive, "advance_to_port", "drives")
     wrap(EposDrive, "finish_tick", "drives")
     try:
@@ -186,14 +191,14 @@ def breakdown(build: Callable[[], Bench], seconds: float) -> dict[str, float]:
         bench.network.disconnect()
     ticks = seconds * 1e4
     per_tick = {k: v / 1e3 / ticks for k, v in totals.items()}
-    quiet = per_tick.get("quiet", 0.0)
+    get = per_tick.get
     return {
-        "plant": per_tick["plant"],
-        "drives": per_tick["drives"],
-        "coupling": per_tick["tick"] - per_tick["plant"] - per_tick["drives"],
-        "scheduler": per_tick["step"] - per_tick["tick"],
-        "quiet": quiet,
-        "host": (wall / 1e3 - totals["step"] / 1e3 - totals.get("quiet", 0) / 1e3) / ticks,
+        "plant": get("plant", 0.0),
+        "drives": get("drives", 0.0),
+        "coupling": get("tick", 0.0) - get("plant", 0.0) - get("drives", 0.0),
+        "scheduler": get("scheduler", 0.0) - get("tick", 0.0) - get("quiet", 0.0),
+        "quiet": get("quiet", 0.0),
+        "host": (wall / 1e3 - totals.get("scheduler", 0) / 1e3) / ticks,
         "total": wall / 1e3 / ticks,
     }
 

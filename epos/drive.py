@@ -397,6 +397,8 @@ class EposDrive:
         self.store_restore = StoreRestore(self.store, self.storage, lambda: not self.state_machine.power_enabled)
 
         self._inbound: list[CanFrame] = []
+        # Frames made by the frames begin_quiet_ticks took in, for a tick that then ran the ordinary way.
+        self._dispatched: list[CanFrame] = []
         self._next_tick_us = 0
         self._error_control_id = NMT_ERROR_CONTROL_BASE + node_id
         self._sdo_rx_id = SDO_RX_BASE + node_id
@@ -404,6 +406,8 @@ class EposDrive:
         self._control_ids = frozenset(
             {NMT_COB_ID, self._sdo_rx_id, *range(NMT_ERROR_CONTROL_BASE + 1, NMT_ERROR_CONTROL_BASE + 128)}
         )
+        # `_wanted_ids`: the store revision and PDO identifiers it was found for, and the set.
+        self._wanted: tuple[int, frozenset[int], frozenset[int]] = (-1, frozenset(), frozenset())
         # Stored values the 10 kHz tick uses, cached per store revision (`_refresh_tick_parameters`).
         self._tick_revision = -1
         self._read_tick_values = self.store.stored_reader(_TICK_KEYS)
@@ -807,8 +811,10 @@ class EposDrive:
     def begin_quiet_ticks(self, now_us: int, max_ticks: int, row: MutableSequence[float]) -> int:
         """How many ticks from ``now_us`` on are quiet for this drive, and its current loop's data in ``row``.
 
-        A quiet tick is one in which nothing arrives and nothing is sent, the state machine and the protocol
-        services have nothing due, and no 1 kHz task runs: only the 10 kHz current loop works, on a demand that
+        A quiet tick is one in which nothing is sent, what arrives is only latched (a synchronous RxPDO, say, or
+        another node's PDO, ignored), the state machine and the protocol services have nothing due, and no 1 kHz
+        task runs before its end (a stretch may end at a whole millisecond, whose 1 kHz tasks follow its current
+        loop: :meth:`end_quiet_ticks` runs them): only the 10 kHz current loop works, on a demand that
         stays constant (or, with the power stage off, the winding stays open). Such ticks are run elsewhere for
         several drives at once: for external-shaft drives by :class:`hil.cosim.CoSimulation` with the plant, for
         free-shaft drives by :class:`hil.free_quiet.FreeQuietGroup` (the motor's own :meth:`DcMotor.step
@@ -832,26 +838,37 @@ class EposDrive:
             demand and the state columns every time. A writable, contiguous float64 buffer (a numpy row, or a
             ``memoryview`` of one, the cheapest) is written with one ``struct`` call per block of columns.
 
+        The frames latched for the tick at ``now_us`` are taken in first, as the tick itself would take them in
+        (the caller has delivered everything due at that tick); if they make frames, or leave anything to do,
+        the tick is not quiet and runs the ordinary way, which sends those frames first.
+
         Returns
         -------
         int
-            0 if the tick at ``now_us`` is not quiet (a whole millisecond never is: its tick runs the 1 kHz
-            tasks), else the number of quiet ticks, at most ``max_ticks`` and never reaching the next whole
-            millisecond.
+            0 if the tick at ``now_us`` is not quiet, else the number of quiet ticks, at most ``max_ticks`` and
+            never past the next whole millisecond (which may be the last of them).
         """
         free = len(row) == FREE_QUIET_FIELDS
         # The cheap checks first, the most frequent refusals among them (a whole millisecond, which runs the 1 kHz
-        # tasks; not the drive's next tick; a frame waiting).
+        # tasks; not the drive's next tick).
         if (
-            now_us % SLOW_TICK_US == 0
-            or now_us != self._next_tick_us
-            or self._inbound
+            now_us != self._next_tick_us
             or free is self._external_shaft
             or self._port_tick_us is not None
             or not self._booted
-            or self._quick_stop_ramp is not None
-            or self.store.revision != self._tick_revision
         ):
+            return 0
+        if self._inbound:
+            # The frames due at this tick are taken in now, as the tick's first step would (_tick_to_port); the
+            # checks below see what they did. Frames they made go out first if the tick runs the ordinary way.
+            out: list[CanFrame] = []
+            self._take_inbound(now_us, out)
+            if out:
+                self._dispatched += out
+                return 0
+            if self._inbound:
+                return 0  # frames stamped later (the tick runs the ordinary way; they wait as they would)
+        if self._quick_stop_ramp is not None or self.store.revision != self._tick_revision:
             return 0
         sdo = self.sdo
         if self.nmt.commands_pending or sdo.requests_pending or sdo.transfer_open or self.emcy.pending:
@@ -872,8 +889,10 @@ class EposDrive:
         guarding = self.guarding
         if heartbeat.restart_pending or guarding.rtr_pending:
             return 0
-        # The horizon: the next whole millisecond (the 1 kHz tasks) and every service's next deadline.
-        horizon_us = now_us - now_us % SLOW_TICK_US + SLOW_TICK_US
+        # The horizon: up to the next whole millisecond, that tick included (its 1 kHz tasks run after its current
+        # loop, in end_quiet_ticks), and before every service's next deadline.
+        ticks = (-now_us % SLOW_TICK_US) // TICK_US + 1
+        horizon_us = now_us + ticks * TICK_US
         deadline_us = heartbeat.next_us
         if deadline_us is not None and deadline_us < horizon_us:
             horizon_us = deadline_us
@@ -966,8 +985,12 @@ class EposDrive:
         self._quiet_key = key
         self._quiet_buffer = row if buffer else None
 
-    def end_quiet_ticks(self, now_us: int, ticks: int, row: Sequence[float]) -> None:
+    def end_quiet_ticks(self, now_us: int, ticks: int, row: Sequence[float]) -> list[CanFrame]:
         """Take back the state of ``ticks`` quiet ticks run from ``now_us`` on (:meth:`begin_quiet_ticks`).
+
+        If the last of them is at a whole millisecond, the rest of that tick runs here, on the state taken back
+        (as the tick's own steps 7-8 would: the 1 kHz tasks on the shaft after the tick, then the services), and
+        the frames it makes are returned (stamped with that tick's time); else the result is ``[]``.
 
         Nothing happens for ``ticks == 0``. ``row`` has the layout :meth:`begin_quiet_ticks` filled (the same
         object, or a copy such as its ``tolist()``); only its :data:`QUIET_LAYOUT` columns are read (a copy of a
@@ -977,7 +1000,7 @@ class EposDrive:
         ``torque_nm`` column holds the value it was given (the free motor step does not use it).
         """
         if ticks <= 0:
-            return
+            return []
         if row is self._quiet_buffer:
             columns: Sequence[float] = _Q_STATE_STRUCT.unpack_from(row, _Q_STATE_OFFSET)  # type: ignore[arg-type]
         else:
@@ -1014,6 +1037,11 @@ class EposDrive:
         else:
             power_stage.enabled = False  # the winding open: no current, no torque (as _drive_step)
         self._next_tick_us = last_us + TICK_US
+        if last_us % SLOW_TICK_US:
+            return []
+        out: list[CanFrame] = []
+        self._tick_from_port(last_us, out)
+        return out
 
     # -- faults -----------------------------------------------------------------------------
 
@@ -1135,25 +1163,58 @@ class EposDrive:
             return
         self.frames_ignored += 1
 
+    def _take_inbound(self, now_us: int, out: list[CanFrame]) -> None:
+        """Dispatch the latched frames due at ``now_us`` (stamped no later), in arrival order; later ones wait."""
+        inbound = self._inbound
+        for frame in inbound:
+            if frame.timestamp_us > now_us:
+                due = [f for f in inbound if f.timestamp_us <= now_us]
+                self._inbound = [f for f in inbound if f.timestamp_us > now_us]
+                break
+        else:
+            due = inbound
+            self._inbound = []
+        # Most frames are other nodes' PDOs, which `_dispatch` only counts as ignored: those are counted here, from
+        # the identifiers it would look at (kept for the store revision and the PDO configuration they come from).
+        # A frame it handles may change either, so that the set is looked at again after each.
+        dispatch = self._dispatch
+        store = self.store
+        nmt = self.nmt
+        wanted = self._wanted_ids()
+        for frame in due:
+            if frame.can_id in wanted or frame.extended or frame.error:
+                dispatch(frame, now_us, out)
+                wanted = self._wanted_ids()
+            elif nmt.state is not _NMT_STOPPED:  # stopped, `_dispatch` does not count them
+                self.frames_ignored += 1
+
+    def _wanted_ids(self) -> frozenset[int]:
+        """The identifiers `_dispatch` does more with than count the frame as ignored (the NMT state aside)."""
+        revision = self.store.revision
+        can_ids = self.pdo.can_ids
+        cached = self._wanted
+        if cached[0] == revision and cached[1] is can_ids:
+            return cached[2]
+        if self._tick_revision == revision:
+            sync_id = self._sync_can_id
+        else:
+            sync_id = int(self.store.stored(_OD_COB_ID_SYNC)) & 0x7FF
+        wanted = self._control_ids | can_ids | {sync_id}
+        self._wanted = (revision, can_ids, wanted)
+        return wanted
+
     def _tick_to_port(self, now_us: int, out: list[CanFrame]) -> None:
         """Steps 1-6 of the tick at ``now_us`` (module docstring): up to the mechanical port."""
         if not self._booted:
             self._boot(now_us, None, out)
 
-        # Frames due at this tick, in arrival order (usually all of those latched).
-        inbound = self._inbound
-        if inbound:
-            for frame in inbound:
-                if frame.timestamp_us > now_us:
-                    due = [f for f in inbound if f.timestamp_us <= now_us]
-                    self._inbound = [f for f in inbound if f.timestamp_us > now_us]
-                    break
-            else:
-                due = inbound
-                self._inbound = []
-            dispatch = self._dispatch
-            for frame in due:
-                dispatch(frame, now_us, out)
+        # Frames due at this tick, in arrival order (usually all of those latched); those begin_quiet_ticks took in
+        # at this tick already, the frames they made first.
+        if self._dispatched:
+            out += self._dispatched
+            self._dispatched = []
+        if self._inbound:
+            self._take_inbound(now_us, out)
 
         # The SDO server has work only with a request latched or a transfer open (its time-out).
         sdo = self.sdo

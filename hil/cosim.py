@@ -817,6 +817,10 @@ class CoSimulation:
         #: Whether :meth:`run_quiet_ticks` may run: ``None`` (default) when the kernels are compiled, ``True`` or
         #: ``False`` to force it (set before the first tick; the tests compare both ways).
         self.quiet_ticks: bool | None = None
+        #: The frames the drives made at the last tick of a quiet stretch that ended at a whole millisecond, as
+        #: ``(node_id, frame)`` in the drives' order (:meth:`run_quiet_ticks`); the scheduler sends them as that
+        #: tick's and empties the list.
+        self.last_tick_frames: list[tuple[int, CanFrame]] = []
         self._quiet_rows: list[Any] = []
         # Built (and compiled, or loaded from numba's cache) now, not at the first quiet tick: a real-time run
         # must not stall there.
@@ -989,9 +993,11 @@ class CoSimulation:
     def run_quiet_ticks(self, now_us: int, max_ticks: int) -> int:
         """Run up to ``max_ticks`` quiet ticks from ``now_us`` in one compiled call; return how many ran (maybe 0).
 
-        A quiet tick is one in which no drive takes in or sends a frame and no 1 kHz task runs
-        (``EposDrive.begin_quiet_ticks``): the scheduler calls this when no frame is on its way, and runs the
-        ticks one by one when it returns 0. The arithmetic is :meth:`_tick`'s, in the same order, compiled
+        A quiet tick is one in which no drive sends a frame or has more to do with one than latch it, and no 1 kHz
+        task runs before its end (``EposDrive.begin_quiet_ticks``): the scheduler calls this when no frame is on its
+        way and those due at ``now_us`` have been delivered, and runs the ticks one by one when it returns 0. A
+        stretch that ends at a whole millisecond ends with that tick's 1 kHz tasks and services, run by the drives
+        (``end_quiet_ticks``); the frames they make are left in :attr:`last_tick_frames` for the scheduler. The arithmetic is :meth:`_tick`'s, in the same order, compiled
         (:mod:`hil.cosim_kernels`): the same bits as ticking one by one. It applies to the default plant step
         (one tick) and midpoint rule, a plant with a compiled quiet loop (seed 003's platform, seed 000's Delta), no external
         force, and :class:`epos.EposDrive` drives (the mechanism held or not); it is off when the kernels are not
@@ -1020,13 +1026,16 @@ class CoSimulation:
         n = self._n
         pack_state, rec, rec_bytes, unpack_torques = self._quiet_buffers
         pack_state(state, 0, *self._x, *self._theta, *self._omega, *self._alpha)  # n == 3: 15 floats
-        if ticks > rec.shape[0]:  # never: a stretch stops before the next whole millisecond
+        if ticks > rec.shape[0]:  # never: a stretch ends at the next whole millisecond at the latest
             return 0
         ran = int(loop(prm, cpl, maps, state, drv, scratch, rec, ticks, self._clamped, self._step_s, _TICK_S))
         if ran == 0:
             return 0
+        made = self.last_tick_frames
         for drive, row in zip(self.drives, rows):  # the rows the loop left its results in
-            drive.end_quiet_ticks(now_us, ran, row)  # type: ignore[attr-defined]
+            frames = drive.end_quiet_ticks(now_us, ran, row)  # type: ignore[attr-defined]
+            if frames:  # a stretch that ended at a whole millisecond: that tick's 1 kHz tasks and services
+                made.extend([(drive.node_id, frame) for frame in frames])
         values = state.tolist()
         self._x = values[: 2 * n]
         self._theta = values[6:9]
@@ -1069,8 +1078,8 @@ class CoSimulation:
         maps = np.array([[1.0 if m[0] else 0.0, m[1], m[2]] for m in self.coupling._float_maps])
         drv = np.zeros((3, QUIET_FIELDS))
         # For run_quiet_ticks: the plant's state in (x, theta, omega, alpha: 15 floats) in one call; the record rows
-        # (a stretch never reaches the next whole millisecond: 10 ticks at most), their bytes, and the motor torques
-        # of one of them (columns 6-8).
+        # (a stretch ends at the next whole millisecond at the latest: 10 ticks at most), their bytes, and the motor
+        # torques of one of them (columns 6-8).
         rec = np.zeros((1000 // TICK_US, 12))
         self._quiet_buffers = (
             struct.Struct("=15d").pack_into, rec, memoryview(rec).cast("B"), struct.Struct("=3d").unpack_from,

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from epos.drive import FREE_QUIET_FIELDS, SLOW_TICK_US, TICK_US, EposDrive
+from epos.frames import CanFrame
 
 __all__ = ["FreeQuietGroup"]
 
@@ -115,6 +116,10 @@ class FreeQuietGroup:
         The drives (the scheduler checks that they are all of its drives).
     quiet_ticks : bool or None
         As the parameter; may be changed between ticks.
+    last_tick_frames : list of (int, CanFrame)
+        The frames the drives made at the last tick of a stretch that ended at a whole millisecond (its 1 kHz tasks
+        and services run after the kernel, in ``end_quiet_ticks``), as ``(node_id, frame)`` in the drives' order;
+        the scheduler sends them as that tick's and empties the list.
     min_ticks : int
         The shortest stretch worth running here (default 2): handing the drives' state over (``begin_quiet_ticks``
         and ``end_quiet_ticks``, which rewrite a row's constant columns only when they change) still costs about
@@ -127,6 +132,7 @@ class FreeQuietGroup:
     def __init__(self, drives: Sequence[EposDrive], *, quiet_ticks: bool | None = None) -> None:
         self.ports: tuple[EposDrive, ...] = tuple(drives)
         self.quiet_ticks = quiet_ticks
+        self.last_tick_frames: list[tuple[int, CanFrame]] = []
         n = len(self.ports)
         self._drv = np.zeros((n, FREE_QUIET_FIELDS))
         self._scratch = np.zeros_like(self._drv)
@@ -188,15 +194,17 @@ class FreeQuietGroup:
     def run_quiet_ticks(self, now_us: int, max_ticks: int) -> int:
         """Run up to ``max_ticks`` quiet ticks from ``now_us`` for every drive; return how many ran (maybe 0).
 
-        The caller (:meth:`hil.scheduler.Scheduler.run_quiet`) makes sure that no frame is waiting or on its way;
-        each drive says how many of the ticks are quiet for it (``begin_quiet_ticks``, 0 for a drive whose shaft
-        is not free any more), the kernel runs the stretch and stops before a tick that would trip the over-current
-        protection or switch the I2t limit, and the drives take their state back (``end_quiet_ticks``). 0: run
-        the next tick the ordinary way (also while the kernel is still loading).
+        The caller (:meth:`hil.scheduler.Scheduler.run_quiet`) makes sure that no frame is on its way and has
+        delivered those due at ``now_us``; each drive takes them in and says how many of the ticks are quiet for it
+        (``begin_quiet_ticks``, 0 for a drive whose shaft is not free any more), the kernel runs the stretch and
+        stops before a tick that would trip the over-current protection or switch the I2t limit, and the drives
+        take their state back (``end_quiet_ticks``; at a whole millisecond, the last tick's 1 kHz tasks, whose
+        frames go to :attr:`last_tick_frames`). 0: run the next tick the ordinary way (also while the kernel is
+        still loading).
         """
-        # Never past the next whole millisecond (the drives' 1 kHz tasks; begin_quiet_ticks says so too, later).
-        ticks = min(max_ticks, (SLOW_TICK_US - now_us % SLOW_TICK_US) // TICK_US)
-        if self.quiet_ticks is False or ticks < self.min_ticks or now_us % SLOW_TICK_US == 0:
+        # Never past the next whole millisecond (the drives' 1 kHz tasks after it; begin_quiet_ticks says so too).
+        ticks = min(max_ticks, (-now_us % SLOW_TICK_US) // TICK_US + 1)
+        if self.quiet_ticks is False or ticks < self.min_ticks:
             return 0
         loop = self._loop
         if loop is None:
@@ -209,6 +217,9 @@ class FreeQuietGroup:
                 return 0
         ran = int(loop(self._drv, self._scratch, ticks))
         if ran:
+            made = self.last_tick_frames
             for drive, row in zip(self.ports, self._rows):  # the rows the kernel left its results in
-                drive.end_quiet_ticks(now_us, ran, row)
+                frames = drive.end_quiet_ticks(now_us, ran, row)
+                if frames:  # a stretch that ended at a whole millisecond: that tick's 1 kHz tasks and services
+                    made.extend([(drive.node_id, frame) for frame in frames])
         return ran

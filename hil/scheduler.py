@@ -292,6 +292,7 @@ class Scheduler:
 
             group = FreeQuietGroup.for_drives(self.drives, quiet_ticks=quiet_ticks)  # loads its kernel meanwhile
         self._quiet_group: Any = None if quiet_ticks is False else group
+        self._index_of = {drive.node_id: index for index, drive in enumerate(self.drives)}
 
     @property
     def now_us(self) -> int:
@@ -336,9 +337,14 @@ class Scheduler:
             self._step_timed(self.medium)
             return
         t_us = self._now_us
+        if self._echo or self._inbox:
+            self._deliver(t_us)
+        self._advance_and_send(t_us)
+
+    def _deliver(self, t_us: int) -> None:
+        """Step (a) with the ideal medium: the drives' own frames of the previous tick, then the outside frames."""
         drives = self.drives
         monitor = self.monitor
-        # (a) deliver: the drives' own frames of the previous tick, then the outside frames.
         echo = self._echo
         if echo:
             self._echo = []
@@ -358,10 +364,14 @@ class Scheduler:
             for drive in drives:
                 if drive.node_id != origin:
                     drive.receive(stamped)
+
+    def _advance_and_send(self, t_us: int) -> None:
+        """Steps (b) and (c) with the ideal medium, then ``now_us`` on by one tick."""
         # (b) advance in node-ID order; (c) send in the order produced.
         produced = self._advance_drives(t_us)
         if produced:
             sink = self.sink
+            monitor = self.monitor
             for _, frame in produced:
                 self._frames_out += 1
                 self._queued += 1
@@ -445,7 +455,8 @@ class Scheduler:
         """Run up to ``max_ticks`` ticks at once if nothing is on the bus and the drives have nothing to do.
 
         For a scheduler on the ports of one :class:`~hil.cosim.CoSimulation`, or on :class:`epos.EposDrive` drives
-        that all have free shafts (else it returns 0): with no frame waiting, in transit or to be echoed, it hands
+        that all have free shafts (else it returns 0): with no frame in transit (a timed medium), and none waiting
+        or to be echoed or, with the ideal medium, once those have been delivered at this tick, it hands
         the stretch to :meth:`~hil.cosim.CoSimulation.run_quiet_ticks`, which runs the drives' current loops and the
         plant compiled, or to :meth:`~hil.free_quiet.FreeQuietGroup.run_quiet_ticks`, which runs the free drives'
         current loops and motors compiled; with the same results as :meth:`step` tick by tick. :meth:`run_until`
@@ -455,27 +466,68 @@ class Scheduler:
         Returns
         -------
         int
-            The ticks run (``now_us`` advanced by as many); 0: call :meth:`step`.
+            The ticks run (``now_us`` advanced by as many); 0: call :meth:`step`. With frames delivered at this tick
+            and the tick not quiet, that tick is run here as :meth:`step` runs it, and the result is 1.
         """
         group = self._quiet_group
-        if group is None or max_ticks <= 0 or self._inbox or self._echo:
+        if group is None or max_ticks <= 0:
             return 0
         medium = self.medium
-        if medium is not None:
-            idle = getattr(medium, "idle_until_us", None)
-            horizon = idle() if callable(idle) else -1
-            if horizon is not None:
-                if horizon < self._now_us:
-                    return 0
-                max_ticks = min(max_ticks, (horizon - self._now_us) // self.tick_us + 1)
-        ran = int(group.run_quiet_ticks(self._now_us, max_ticks))
-        if ran:
-            last_us = self._now_us + (ran - 1) * self.tick_us
-            if medium is not None and medium.advance(last_us):
-                raise RuntimeError(f"the medium delivered frames up to {last_us} us in ticks it called idle")
-            self._ticks += ran
-            self._now_us = last_us + self.tick_us
+        if medium is None and (self._inbox or self._echo):
+            # Frames to deliver at this tick: delivered first (step a), then the drives say whether the tick is
+            # quiet all the same (frames that only latch, such as synchronous RxPDOs, or others' PDOs a drive
+            # ignores). If it is not, this tick runs here the ordinary way (steps b and c), after the delivery.
+            t_us = self._now_us
+            self._deliver(t_us)
+            ran = int(group.run_quiet_ticks(t_us, max_ticks))
+            if not ran:
+                self._advance_and_send(t_us)
+                return 1
+        else:
+            if self._inbox or self._echo:
+                return 0
+            if medium is not None:
+                idle = getattr(medium, "idle_until_us", None)
+                horizon = idle() if callable(idle) else -1
+                if horizon is not None:
+                    if horizon < self._now_us:
+                        return 0
+                    max_ticks = min(max_ticks, (horizon - self._now_us) // self.tick_us + 1)
+            ran = int(group.run_quiet_ticks(self._now_us, max_ticks))
+            if not ran:
+                return 0
+        last_us = self._now_us + (ran - 1) * self.tick_us
+        if medium is not None and medium.advance(last_us):
+            raise RuntimeError(f"the medium delivered frames up to {last_us} us in ticks it called idle")
+        made = getattr(group, "last_tick_frames", None)  # a group whose stretches never end with frames has none
+        if made:  # the stretch ended at a whole millisecond, whose 1 kHz tasks and services made these: step (c)
+            group.last_tick_frames = []
+            self._send_made(made, last_us)
+        self._ticks += ran
+        self._now_us = last_us + self.tick_us
         return ran
+
+    def _send_made(self, made: list[tuple[int, CanFrame]], t_us: int) -> None:
+        """Step (c) for the frames ``(node_id, frame)`` the drives made at the tick at ``t_us`` (in node-ID order)."""
+        index_of = self._index_of
+        produced = [(index_of[node_id], _stamped(frame, t_us)) for node_id, frame in sorted(made, key=_first)]
+        medium = self.medium
+        if medium is not None:
+            drives = self.drives
+            for index, frame in produced:
+                self._frames_out += 1
+                medium.enqueue(frame, drives[index].node_id, t_us)
+            return
+        sink = self.sink
+        monitor = self.monitor
+        for _, frame in produced:
+            self._frames_out += 1
+            self._queued += 1
+            if monitor is not None:
+                monitor(frame)
+            if sink is not None:
+                sink(frame)
+        self._echo = produced
 
     def run_for(self, duration_us: int) -> None:
         """Run ``duration_us / tick_us`` ticks.
@@ -500,6 +552,10 @@ class Scheduler:
             "frames_in": self._frames_in,
             "frames_out": self._frames_out,
         }
+
+
+def _first(item: tuple[int, CanFrame]) -> int:
+    return item[0]
 
 
 def restamped(frame: CanFrame, t_us: int) -> CanFrame:

@@ -23,6 +23,7 @@ from canopen_dict import eds_path
 from epos import DriveConfig, EposDrive
 from epos.cia402.words import State402
 from epos.drive import QUIET_FIELDS, QUIET_LAYOUT
+from epos.frames import CanFrame
 from hil.cosim import CoSimulation, seed003_coupling
 from hil.host import epos2
 from hil.host.lockstep import LockstepNetwork
@@ -205,19 +206,39 @@ def test_a_drive_with_something_to_do_is_not_quiet() -> None:
     row = np.zeros(QUIET_FIELDS)
     drive = _enabled_drive(DriveConfig(overcurrent_a=9.0))
     now = drive.next_deadline_us()
-    assert drive.begin_quiet_ticks(now, 50, row) == (1000 - now % 1000) // 100  # never past the whole millisecond
-    assert drive.begin_quiet_ticks(now - now % 1000 + 1000, 5, row) == 0  # the 1 kHz tick itself
+    assert drive.begin_quiet_ticks(now, 50, row) == (1000 - now % 1000) // 100 + 1  # through the whole millisecond
     assert drive.begin_quiet_ticks(now + 100, 5, row) == 0  # not the drive's next tick
-    drive.receive(_sync())
-    assert drive.begin_quiet_ticks(now, 5, row) == 0  # a frame waits
+    drive.receive(CanFrame(0x601, bytes([0x40, 0x00, 0x10, 0, 0, 0, 0, 0]), timestamp_us=now))  # an SDO upload
+    assert drive.begin_quiet_ticks(now, 5, row) == 0  # the request waits for its answer
+    frames = drive.advance_to_port(now) + drive.finish_tick()
+    assert [f.can_id for f in frames] == [0x581]  # the tick that ran the ordinary way answered it
     free = EposDrive(2)  # a free shaft: the co-simulation's path does not apply
     assert free.begin_quiet_ticks(0, 5, row) == 0
 
 
-def _sync():  # type: ignore[no-untyped-def]
-    from epos.frames import CanFrame
+def test_a_frame_that_is_only_latched_leaves_the_tick_quiet() -> None:
+    row = np.zeros(QUIET_FIELDS)
+    drive = _enabled_drive(DriveConfig(overcurrent_a=9.0))
+    now = drive.next_deadline_us()
+    ignored = drive.frames_ignored
+    drive.receive(CanFrame(0x080, b"", timestamp_us=now))  # SYNC in Pre-operational: no PDO work
+    drive.receive(CanFrame(0x202, b"\x00\x00\x00\x00", timestamp_us=now))  # another node's RxPDO
+    assert drive.begin_quiet_ticks(now, 50, row) == (1000 - now % 1000) // 100 + 1
+    assert drive._inbound == [] and drive.frames_ignored == ignored + 1  # taken in at this tick, as its step 1 does
 
-    return CanFrame(0x080, b"", timestamp_us=0)
+
+def test_frames_made_by_a_frame_taken_in_go_out_first_in_the_ordinary_tick() -> None:
+    row = np.zeros(QUIET_FIELDS)
+    drive = _enabled_drive(DriveConfig(overcurrent_a=9.0))
+    now = drive.next_deadline_us()
+    drive.receive(CanFrame(0x000, bytes([0x82, 1]), timestamp_us=now))  # NMT reset communication: a boot-up
+    drive.receive(CanFrame(0x601, bytes([0x40, 0x00, 0x10, 0, 0, 0, 0, 0]), timestamp_us=now))
+    assert drive.begin_quiet_ticks(now, 5, row) == 0
+    frames = drive.advance_to_port(now) + drive.finish_tick()
+    # The boot-up (made when the NMT command was taken in), then the SDO answer (made by the tick's SDO step):
+    # the order of a tick that took both frames in itself.
+    assert [f.can_id for f in frames] == [0x701, 0x581]
+    assert frames[0].data == b"\x00"
 
 
 # -- a whole run --------------------------------------------------------------------------------------------------

@@ -430,7 +430,8 @@ def test_a_tick_that_trips_the_over_current_protection_is_left_to_the_drive() ->
 def test_a_drive_takes_only_the_row_of_its_own_shaft() -> None:
     free = _enabled_free_drive(DriveConfig())
     now = free.next_deadline_us()
-    assert free.begin_quiet_ticks(now, 50, np.zeros(FREE_QUIET_FIELDS)) == (1000 - now % 1000) // 100
+    # Through the next whole millisecond, that tick included (its 1 kHz tasks run after the stretch).
+    assert free.begin_quiet_ticks(now, 50, np.zeros(FREE_QUIET_FIELDS)) == (1000 - now % 1000) // 100 + 1
     assert free.begin_quiet_ticks(now, 50, np.zeros(QUIET_FIELDS)) == 0  # the co-simulation's layout
     external = EposDrive(2)
     external.attach_shaft(0.0, 0.0)
@@ -439,9 +440,9 @@ def test_a_drive_takes_only_the_row_of_its_own_shaft() -> None:
     assert external.begin_quiet_ticks(300, 5, np.zeros(QUIET_FIELDS)) == 5
     assert external.begin_quiet_ticks(300, 5, np.zeros(FREE_QUIET_FIELDS)) == 0
     scheduler.run_until(1000)
-    assert external.begin_quiet_ticks(1000, 5, np.zeros(QUIET_FIELDS)) == 0  # the 1 kHz tick is never quiet
+    assert external.begin_quiet_ticks(1000, 5, np.zeros(QUIET_FIELDS)) == 1  # the 1 kHz tick ends a stretch
     free.advance(now - now % 1000 + 900)
-    assert free.begin_quiet_ticks(free.next_deadline_us(), 5, np.zeros(FREE_QUIET_FIELDS)) == 0  # nor here
+    assert free.begin_quiet_ticks(free.next_deadline_us(), 5, np.zeros(FREE_QUIET_FIELDS)) == 1  # so here too
 
 
 def test_a_drive_writes_its_constants_again_only_when_they_change() -> None:
@@ -498,17 +499,20 @@ def test_run_quiet_runs_free_drives_in_a_quiet_stretch_and_stops_for_a_frame() -
     drives = [EposDrive(n) for n in (1, 2, 3)]
     scheduler = _booted(drives, quiet_ticks=True)
     assert isinstance(scheduler._quiet_group, FreeQuietGroup)
-    assert scheduler.run_quiet(50) == 9  # up to the next whole millisecond
-    assert scheduler.now_us == 2000 and all(d.next_deadline_us() == 2000 for d in drives)
-    assert scheduler.run_quiet(5) == 0  # the 1 kHz tick
-    scheduler.step()
-    scheduler.inject(CanFrame(0x080, b""))
-    assert scheduler.run_quiet(5) == 0  # a frame waits
-    scheduler.step()
+    slow = [d._slow_sample for d in drives]
+    assert scheduler.run_quiet(50) == 10  # through the next whole millisecond
+    assert scheduler.now_us == 2100 and all(d.next_deadline_us() == 2100 for d in drives)
+    assert [d._slow_sample for d in drives] == [k + 1 for k in slow]  # its 1 kHz tasks ran after the stretch
     assert scheduler.run_quiet(1) == 0  # a single tick is left to the ordinary way (min_ticks)
-    assert scheduler.run_quiet(5) == 5
-    assert scheduler.now_us == 2700 and scheduler.run_quiet(5) == 3  # up to the whole millisecond
-    scheduler.step()  # the 1 kHz tick
+    scheduler.inject(CanFrame(0x080, b""))  # a SYNC (pre-operational: the drives only take it in)
+    assert scheduler.run_quiet(5) == 5  # delivered at this tick, then quiet all the same
+    assert scheduler.stats()["frames_in"] == 1
+    scheduler.inject(CanFrame(0x601, bytes([0x40, 0x00, 0x10, 0, 0, 0, 0, 0])))  # an SDO upload from node 1
+    assert scheduler.run_quiet(5) == 1  # delivered, then that tick ran the ordinary way: node 1 answered
+    assert scheduler.now_us == 2700 and scheduler._echo and scheduler._echo[0][1].can_id == 0x581
+    # The answer echoed to the others (who ignore it) at this tick, quiet all the same, through the millisecond.
+    assert scheduler.run_quiet(5) == 4 and not scheduler._echo
+    assert scheduler.now_us == 3100
     assert all(d._slow_sample == 4 for d in drives)  # the 1 kHz tasks ran at 0, 1, 2 and 3 ms
 
 
