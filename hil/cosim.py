@@ -997,11 +997,13 @@ class CoSimulation:
         task runs before its end (``EposDrive.begin_quiet_ticks``): the scheduler calls this when no frame is on its
         way and those due at ``now_us`` have been delivered, and runs the ticks one by one when it returns 0. A
         stretch that ends at a whole millisecond ends with that tick's 1 kHz tasks and services, run by the drives
-        (``end_quiet_ticks``); the frames they make are left in :attr:`last_tick_frames` for the scheduler. The arithmetic is :meth:`_tick`'s, in the same order, compiled
-        (:mod:`hil.cosim_kernels`): the same bits as ticking one by one. It applies to the default plant step
-        (one tick) and midpoint rule, a plant with a compiled quiet loop (seed 003's platform, seed 000's Delta), no external
-        force, and :class:`epos.EposDrive` drives (the mechanism held or not); it is off when the kernels are not
-        compiled (``EPOS_HIL_NO_JIT``), where ticking one by one is faster.
+        (``end_quiet_ticks``); the frames they make are left in :attr:`last_tick_frames` for the scheduler.
+
+        The arithmetic is :meth:`_tick`'s, in the same order, compiled (:mod:`hil.cosim_kernels`): the same bits as
+        ticking one by one. It applies to the default plant step (one tick) and midpoint rule, a plant with a
+        compiled quiet loop (seed 003's platform, seed 000's Delta), no external force, and :class:`epos.EposDrive`
+        drives (the mechanism held or not); it is off when the kernels are not compiled (``EPOS_HIL_NO_JIT``), where
+        ticking one by one is faster.
         """
         plan = self._quiet_plan
         if plan is None or (self.quiet_ticks and not plan):  # forced on after construction: build it now
