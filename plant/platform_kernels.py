@@ -1,40 +1,204 @@
 """Kernels of the host's model evaluations: what a task-space control law asks of a plant per sample.
 
 A host running seed 003's task-space laws (``hil.host.control_laws``) evaluates its model of the platform
-once per 1 ms cycle: ``M``, ``c + g``, ``J`` and ``X`` (``RehabPlatform.dynamics_terms``) and ``J_dot``
-(``RehabPlatform.jacobian_dot``), all from one configuration. :func:`rehab_task_terms` gives the float part of
-that in one call: the direct kinematics, the pose and the reduction of :mod:`plant.kernels` in a row (as
-``plant.kernels.rehab_mass_and_bias`` chains them), plus the two diagonal entries of ``J_theta`` (eq. 18) that
-``jacobian_dot`` starts from. The products of ``jacobian_dot`` stay numpy and LAPACK calls in
-``RehabPlatform`` (their bits are those libraries'). Like :mod:`plant.kernels`, each function is
-:func:`plant._jit.kernel`: compiled by numba unless ``EPOS_HIL_NO_JIT`` is set, the pure-Python source
-otherwise, with the same bits (no ``fastmath``: no fused multiply-add, no reordered sums).
+once per 1 ms cycle: ``M``, ``c + g``, ``J`` and ``X`` (``RehabPlatform.dynamics_terms``) and ``J_dot q_dot``
+(``RehabPlatform.jacobian_dot``), all from one configuration. :func:`rehab_task_terms` gives all of it in one
+call: the direct kinematics, the pose and the reduction of :mod:`plant.kernels` in a row (as
+``plant.kernels.rehab_mass_and_bias`` chains them), then ``jacobian_dot``'s two LAPACK solves and two matrix
+products on the same values. Like :mod:`plant.kernels`, each function is :func:`plant._jit.kernel`: compiled by
+numba unless ``EPOS_HIL_NO_JIT`` is set, the pure-Python source otherwise, with the same bits (no
+``fastmath``: no fused multiply-add, no reordered sums).
+
+The solves and products are not written out as float arithmetic: their bits are those of the libraries that
+``jacobian_dot`` has always called (LAPACK's ``dgesv`` through scipy, and numpy's ``@``, whose BLAS fuses
+multiply-adds), so the kernel calls those same routines with the same arguments. :func:`lapack_solve3`,
+:func:`numpy_matvec3` and :func:`numpy_matmul3` are those calls on flat tuples: in Python the numpy and scipy
+calls themselves; compiled, the routines those calls reach (scipy's ``cython_lapack.dgesv``, and the
+``cblas_dgemv`` and ``cblas_dgemm`` of the BLAS numpy is linked against, with the orders, transpositions and
+leading dimensions that numpy's matmul passes for these layouts). Where that BLAS cannot be found (a numpy
+built against another library), :func:`rehab_task_terms` stays Python (calling the compiled kernels of
+:mod:`plant.kernels`), with the same bits.
 
 numba caches a compiled function by its own file only, and the kernels of :mod:`plant.kernels` called from
 here are compiled into these: a change of ``plant/kernels.py`` must be followed by a change of this file.
 :data:`PLANT_KERNELS_SHA256` is that file's hash as last compiled against; a test fails when it is stale.
 
-Failures are the status codes of :mod:`plant.kernels` (the caller re-runs its float methods, which raise).
+Failures are the status codes of :mod:`plant.kernels` and :data:`REHAB_J_X_SINGULAR` (the caller re-runs its
+float methods, which raise).
 """
 
 from __future__ import annotations
 
-from typing import Final
+import ctypes
+import importlib
+from typing import Any, Final
 
-from plant._jit import kernel
+import numpy as np
+from scipy.linalg import lapack
+
+from plant._jit import JIT_ENABLED, kernel
 from plant.kernels import OK, rehab_direct, rehab_pose, rehab_reduce
 
-__all__ = ["PLANT_KERNELS_SHA256", "rehab_task_terms"]
+__all__ = [
+    "COMPILED",
+    "PLANT_KERNELS_SHA256",
+    "REHAB_J_X_SINGULAR",
+    "lapack_solve3",
+    "numpy_matmul3",
+    "numpy_matvec3",
+    "rehab_task_terms",
+]
 
 #: sha256 of plant/kernels.py as these kernels were last compiled against (see the module docstring).
 PLANT_KERNELS_SHA256: Final = "f4b2472ae785b795de0f1559a99c0806f88d9a7cbb04f4bbde6febe07415ac02"
 
+#: Rehabilitation platform, eq. 17: LAPACK found ``J_x`` singular (``SingularityError``); a code of this module,
+#: beyond those of :mod:`plant.kernels`.
+REHAB_J_X_SINGULAR: Final = 30
+
 _Z3 = (0.0, 0.0, 0.0)
 _Z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-_Z21 = (0.0,) * 21
+
+Nine = tuple[float, float, float, float, float, float, float, float, float]
 
 
-@kernel
+# -- the library calls ---------------------------------------------------------------------------------------
+
+
+def lapack_solve3(a: Nine, b: Nine) -> tuple[int, Nine]:
+    """``a^-1 b`` of 3 x 3 matrices by LAPACK's ``dgesv``, as ``RehabPlatform``'s ``_solve`` calls it: ``(info, x)``.
+
+    ``a``, ``b`` and ``x`` are column by column (Fortran order, what LAPACK reads and writes); ``info`` is
+    LAPACK's (non-zero: ``a`` singular, ``x`` then meaningless).
+    """
+    _, _, x, info = lapack.dgesv(np.array(a).reshape((3, 3), order="F"), np.array(b).reshape((3, 3), order="F"))
+    return int(info), tuple(x.ravel(order="F").tolist())  # type: ignore[return-value]
+
+
+def numpy_matvec3(a: Nine, v: tuple[float, float, float]) -> tuple[float, float, float]:
+    """numpy's ``a @ v`` for a Fortran-ordered 3 x 3 ``a`` (given column by column), as a tuple."""
+    return tuple((np.array(a).reshape((3, 3), order="F") @ np.array(v)).tolist())  # type: ignore[return-value]
+
+
+def numpy_matmul3(a: Nine, b: Nine) -> Nine:
+    """numpy's ``a @ b`` for a C-ordered ``a`` (given row by row) and a Fortran-ordered ``b`` (column by column).
+
+    The product is C-ordered, as numpy returns it: row by row.
+    """
+    return tuple((np.array(a).reshape((3, 3)) @ np.array(b).reshape((3, 3), order="F")).ravel().tolist())  # type: ignore[return-value]
+
+
+def _numpy_cblas() -> tuple[int, int] | None:
+    """The addresses of ``cblas_dgemm`` and ``cblas_dgemv`` in the BLAS numpy's matmul calls, or None.
+
+    Found through numpy's own extension module (the dynamic loader searches its dependencies). The names are
+    those of the wheels' OpenBLAS builds with 64-bit integers (``scipy-openblas64``, and ``openblas64_`` before
+    it); the suffix ``64_`` is what marks that integer size.
+    """
+    for module in ("numpy._core._multiarray_umath", "numpy.core._multiarray_umath"):
+        try:
+            library = ctypes.CDLL(importlib.import_module(module).__file__)
+        except (ImportError, OSError, TypeError):
+            continue
+        for prefix in ("scipy_cblas_", "cblas_"):
+            try:
+                gemm, gemv = getattr(library, f"{prefix}dgemm64_"), getattr(library, f"{prefix}dgemv64_")
+            except AttributeError:
+                continue
+            return ctypes.cast(gemm, ctypes.c_void_p).value, ctypes.cast(gemv, ctypes.c_void_p).value  # type: ignore[return-value]
+    return None
+
+
+def _register_compiled_calls(gemm: int, gemv: int) -> None:
+    """Give the three library calls their compiled forms (numba overloads calling the routines directly).
+
+    The routines are declared to LLVM by name (``llvmlite``'s ``add_symbol``, again in every process, before a
+    cached kernel is loaded), so the kernels that call them can be cached. Integer arguments are C ``int``
+    for scipy's LAPACK (through pointers, as Fortran takes them) and 64-bit for numpy's BLAS; the CBLAS
+    enumerations are ``int``.
+    """
+    import llvmlite.binding as llvm
+    from numba.core import types
+    from numba.extending import get_cython_function_address, overload
+
+    llvm.add_symbol("epos_hil_lapack_dgesv", get_cython_function_address("scipy.linalg.cython_lapack", "dgesv"))
+    llvm.add_symbol("epos_hil_numpy_cblas_dgemm", gemm)
+    llvm.add_symbol("epos_hil_numpy_cblas_dgemv", gemv)
+    ptr, i32, i64, f64 = types.voidptr, types.int32, types.int64, types.float64
+    dgesv = types.ExternalFunction("epos_hil_lapack_dgesv", types.void(ptr, ptr, ptr, ptr, ptr, ptr, ptr, ptr))
+    dgemm = types.ExternalFunction(
+        "epos_hil_numpy_cblas_dgemm",
+        types.void(i32, i32, i32, i64, i64, i64, f64, ptr, i64, ptr, i64, f64, ptr, i64),
+    )
+    dgemv = types.ExternalFunction(
+        "epos_hil_numpy_cblas_dgemv", types.void(i32, i32, i64, i64, f64, ptr, i64, ptr, i64, f64, ptr, i64)
+    )
+    row_major, no_trans, trans = 101, 111, 112  # CblasRowMajor, CblasNoTrans, CblasTrans
+    # (numba requires an overload's implementation to take the parameters of its typing function, annotations
+    # included: both are annotated Any.)
+
+    @overload(lapack_solve3)
+    def _solve3(a: Any, b: Any) -> Any:
+        def solve3(a: Any, b: Any) -> tuple[int, Nine]:
+            work = np.empty(18)
+            for i in range(9):
+                work[i] = a[i]
+                work[9 + i] = b[i]
+            ints = np.empty(5, np.int32)  # n (also nrhs, lda, ldb), the pivots, info
+            ints[0] = 3
+            n = ints[0:1].ctypes
+            dgesv(n, n, work[0:9].ctypes, n, ints[1:4].ctypes, work[9:18].ctypes, n, ints[4:5].ctypes)
+            x = work[9:18]
+            return ints[4], (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8])
+
+        return solve3
+
+    @overload(numpy_matvec3)
+    def _matvec3(a: Any, v: Any) -> Any:
+        def matvec3(a: Any, v: Any) -> tuple[float, float, float]:
+            work = np.empty(15)
+            for i in range(9):
+                work[i] = a[i]
+            for i in range(3):
+                work[9 + i] = v[i]
+            # numpy's gemv for a Fortran-ordered matrix: row-major, transposed, lda 3; beta 0 (y is not read)
+            dgemv(row_major, trans, 3, 3, 1.0, work[0:9].ctypes, 3, work[9:12].ctypes, 1, 0.0, work[12:15].ctypes, 1)
+            return work[12], work[13], work[14]
+
+        return matvec3
+
+    @overload(numpy_matmul3)
+    def _matmul3(a: Any, b: Any) -> Any:
+        def matmul3(a: Any, b: Any) -> Nine:
+            work = np.empty(27)
+            for i in range(9):
+                work[i] = a[i]
+                work[9 + i] = b[i]
+            # numpy's gemm for C @ F into C: row-major, a as is and b transposed, every leading dimension 3
+            dgemm(
+                row_major, no_trans, trans, 3, 3, 3, 1.0, work[0:9].ctypes, 3, work[9:18].ctypes, 3, 0.0,
+                work[18:27].ctypes, 3,
+            )  # fmt: skip
+            c = work[18:27]
+            return (c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8])
+
+        return matmul3
+
+
+_CBLAS = _numpy_cblas() if JIT_ENABLED else None
+if _CBLAS is not None:
+    _register_compiled_calls(*_CBLAS)
+
+#: Whether :func:`rehab_task_terms` is compiled (the JIT on, and numpy's BLAS found).
+COMPILED: Final = _CBLAS is not None
+
+
+def _uncompiled(fn: Any) -> Any:
+    """What :func:`rehab_task_terms` is decorated with where its library calls have no compiled form."""
+    return fn
+
+
+@(kernel if COMPILED else _uncompiled)
 def rehab_task_terms(
     prm: tuple[float, ...], t1: float, t2: float, x: float, t1d: float, t2d: float, xd: float
 ) -> tuple[
@@ -45,32 +209,60 @@ def rehab_task_terms(
     float,
     float,
     tuple[float, ...],
-    tuple[float, ...],
-    float,
-    float,
+    tuple[float, float, float],
 ]:
-    """The platform's terms at ``q = (t1, t2, x)``, ``qd = (t1d, t2d, xd)``: ``(status, M, c, g, y_p, z_p, b, pose,
-    j_1, j_2)``.
+    """The platform's terms at ``q = (t1, t2, x)``, ``qd = (t1d, t2d, xd)``: ``(status, M, c, g, y_p, z_p, b, a)``.
 
     ``M`` is the upper triangle ``(m00, m01, m02, m11, m12, m22)``, ``c`` and ``g`` the velocity and gravity
     terms, ``(x, y_p, z_p)`` the platform pose, ``b`` the rows of ``y_p`` and ``z_p`` in ``B`` (six floats: the
-    rows of the Jacobian after its ``x_p`` row ``(0, 0, 1)``), ``pose`` the 21 floats of
-    :func:`plant.kernels.rehab_pose` and ``j_i = l_1 (Y_i sin(theta_i) - Z cos(theta_i))`` the diagonal of
-    ``J_theta``. ``prm`` is ``RehabPlatform``'s parameter tuple (see :mod:`plant.kernels`).
+    rows of the Jacobian after its ``x_p`` row ``(0, 0, 1)``) and ``a = J_dot q_dot``, ``RehabPlatform.
+    jacobian_dot``'s rows times ``q_dot`` summed left to right. ``prm`` is ``RehabPlatform``'s parameter tuple
+    (see :mod:`plant.kernels`).
+
+    Notes
+    -----
+    ``J_dot = -J_x^-1 (J_x_dot J + J_theta_dot)`` (eq. 19-21) is computed as ``RehabPlatform.jacobian_dot``
+    does it, on the same matrices in the same layouts: ``J = -J_x^-1 J_theta`` (Fortran order, LAPACK's),
+    ``X_dot = J q_dot`` and ``J_x_dot J`` by numpy's products, ``+ J_theta_dot`` on every entry, then the
+    second solve.
     """
     status, yp, zp, _, _ = rehab_direct(prm, t1, t2, x)
     if status != OK:
-        return status, _Z6, _Z3, _Z3, 0.0, 0.0, _Z6, _Z21, 0.0, 0.0
+        return status, _Z6, _Z3, _Z3, 0.0, 0.0, _Z6, _Z3
     status, _, pose = rehab_pose(prm, t1, t2, x, yp, zp)
     if status != OK:
-        return status, _Z6, _Z3, _Z3, 0.0, 0.0, _Z6, _Z21, 0.0, 0.0
+        return status, _Z6, _Z3, _Z3, 0.0, 0.0, _Z6, _Z3
     status, mass, cor, grav, rows = rehab_reduce(prm, x, pose, t1d, t2d, xd)
     if status != OK:
-        return status, _Z6, _Z3, _Z3, 0.0, 0.0, _Z6, _Z21, 0.0, 0.0
+        return status, _Z6, _Z3, _Z3, 0.0, 0.0, _Z6, _Z3
     l1 = prm[0]
     c1, s1, c2, s2 = pose[0], pose[1], pose[2], pose[3]
-    big_y1, big_y2, big_z = pose[18], pose[19], pose[20]
+    v1y, v1z, v2y, v2z, big_y1, big_y2, big_z = pose[14], pose[15], pose[16], pose[17], pose[18], pose[19], pose[20]
+    b = (rows[0], rows[1], rows[2], rows[3], rows[4], rows[5])
+    # J_x = [v_1; v_2; e_x] and the diagonal J_theta (eq. 17-18), column by column.
+    jx = (x, x, 1.0, v1y, v2y, 0.0, v1z, v2z, 0.0)
     j1 = l1 * (big_y1 * s1 - big_z * c1)
     j2 = l1 * (big_y2 * s2 - big_z * c2)
-    b = (rows[0], rows[1], rows[2], rows[3], rows[4], rows[5])
-    return OK, mass, cor, grav, yp, zp, b, pose, j1, j2
+    info, s = lapack_solve3(jx, (j1, 0.0, 0.0, 0.0, j2, 0.0, 0.0, 0.0, -1.0))
+    if info != 0:
+        return REHAB_J_X_SINGULAR, _Z6, _Z3, _Z3, 0.0, 0.0, _Z6, _Z3
+    jac = (-s[0], -s[1], -s[2], -s[3], -s[4], -s[5], -s[6], -s[7], -s[8])  # J, column by column
+    pxd, pyd, pzd = numpy_matvec3(jac, (t1d, t2d, xd))  # X_dot
+    # J_x_dot (eq. 20) row by row, times J; then J_theta_dot (eq. 21) added to every entry, zeros included.
+    p = numpy_matmul3(
+        (pxd, pyd + l1 * s1 * t1d, pzd - l1 * c1 * t1d, pxd, pyd + l1 * s2 * t2d, pzd - l1 * c2 * t2d, 0.0, 0.0, 0.0),
+        jac,
+    )
+    r00 = p[0] + l1 * (pyd * s1 + (big_y1 * c1 + big_z * s1) * t1d - pzd * c1)
+    r11 = p[4] + l1 * (pyd * s2 + (big_y2 * c2 + big_z * s2) * t2d - pzd * c2)
+    r01, r02, r10, r12, r20, r21, r22 = p[1] + 0.0, p[2] + 0.0, p[3] + 0.0, p[5] + 0.0, p[6] + 0.0, p[7] + 0.0, p[8] + 0.0
+    info, s = lapack_solve3(jx, (r00, r10, r20, r01, r11, r21, r02, r12, r22))
+    if info != 0:
+        return REHAB_J_X_SINGULAR, _Z6, _Z3, _Z3, 0.0, 0.0, _Z6, _Z3
+    # J_dot = -s, whose row i is (-s[i], -s[i + 3], -s[i + 6]), times q_dot.
+    a = (
+        -s[0] * t1d + -s[3] * t2d + -s[6] * xd,
+        -s[1] * t1d + -s[4] * t2d + -s[7] * xd,
+        -s[2] * t1d + -s[5] * t2d + -s[8] * xd,
+    )
+    return OK, mass, cor, grav, yp, zp, b, a

@@ -48,8 +48,9 @@ The float arithmetic of the kinematics and dynamics (``_direct_floats``, ``_pose
 ``EPOS_HIL_NO_JIT`` is set; the methods here turn its status codes into the exceptions and messages, and
 :meth:`RehabPlatform.coupled_midpoint_kernel` hands the co-simulation its compiled step (docs/cosim.md,
 "Compiled plant step"). :meth:`RehabPlatform.task_terms_floats` gives a host's task-space law everything it
-needs per sample in one pass (:mod:`plant.platform_kernels`, then :meth:`~RehabPlatform.jacobian_dot`'s
-numpy and LAPACK products), with the bits of :meth:`~RehabPlatform.dynamics_terms` and ``jacobian_dot``.
+needs per sample in one compiled call (:mod:`plant.platform_kernels`, which also makes the LAPACK and BLAS
+calls of :meth:`~RehabPlatform.jacobian_dot`), with the bits of :meth:`~RehabPlatform.dynamics_terms` and
+``jacobian_dot``.
 """
 
 from __future__ import annotations
@@ -710,7 +711,7 @@ class RehabPlatform(Plant):
 
         The arrays, their values and layouts, and the LAPACK and matrix products are those :meth:`jacobian_dot`
         has always used (the products' bits depend on them); only the scalars are Python floats (the same
-        arithmetic).
+        arithmetic). :func:`plant.platform_kernels.rehab_task_terms` makes the same calls on the same values.
         """
         l1 = self._p.l1_m
         c1, s1, c2, s2 = k[0], k[1], k[2], k[3]
@@ -1007,11 +1008,11 @@ class RehabPlatform(Plant):
         """``M(q)``, ``c(q, qd) + g(q)``, ``J(q)``, ``X = FK(q)`` and ``J_dot(q, qd) qd`` from one pose, as floats.
 
         What a task-space law evaluates per sample (``hil.host.control_laws``), in one pass instead of
-        :meth:`dynamics_terms` and :meth:`jacobian_dot` each finding the pose: the float part in one call of
-        :func:`plant.platform_kernels.rehab_task_terms`, then ``jacobian_dot``'s matrix products. ``M``, ``J``
-        (3 rows each), ``X`` and ``c + g`` (summed per element) are the values of :meth:`dynamics_terms`, and
-        ``J_dot qd`` is :meth:`jacobian_dot`'s rows times ``qd``, summed left to right: the same bits. Leaves
-        the memo of :meth:`dynamics_terms` as that call would.
+        :meth:`dynamics_terms` and :meth:`jacobian_dot` each finding the pose: one call of
+        :func:`plant.platform_kernels.rehab_task_terms`, which also makes ``jacobian_dot``'s LAPACK and BLAS
+        calls. ``M``, ``J`` (3 rows each), ``X`` and ``c + g`` (summed per element) are the values of
+        :meth:`dynamics_terms`, and ``J_dot qd`` is :meth:`jacobian_dot`'s rows times ``qd``, summed left to
+        right: the same bits. Leaves the memo of :meth:`dynamics_terms` as that call would.
 
         Parameters
         ----------
@@ -1026,7 +1027,7 @@ class RehabPlatform(Plant):
         qv, qdv = _vector(q, "q"), _vector(qd, "qd")
         t1, t2, x = qv.tolist()
         v0, v1, v2 = qdv.tolist()
-        status, m, cor, grav, yp, zp, b, k, jt11, jt22 = platform_kernels.rehab_task_terms(
+        status, m, cor, grav, yp, zp, b, jd_qd = platform_kernels.rehab_task_terms(
             self._kernel_params, t1, t2, x, v0, v1, v2
         )
         if status != kernels.OK:
@@ -1035,8 +1036,6 @@ class RehabPlatform(Plant):
         jac: FloatRows = ((0.0, 0.0, 1.0), (b[0], b[1], b[2]), (b[3], b[4], b[5]))  # rows x_p, y_p, z_p of B
         platform = (x, yp, zp)
         self._memo = (qv.tobytes(), qdv.tobytes(), (mass, cor, grav, jac, platform))
-        (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = self._jacobian_dot_of(x, k, jt11, jt22, qdv).tolist()
-        jd_qd = (d00 * v0 + d01 * v1 + d02 * v2, d10 * v0 + d11 * v1 + d12 * v2, d20 * v0 + d21 * v1 + d22 * v2)
         return mass, (cor[0] + grav[0], cor[1] + grav[1], cor[2] + grav[2]), jac, platform, jd_qd
 
     def _task_terms_floats_separately(

@@ -6,6 +6,8 @@
   ``np.diag``, the same LAPACK solves and products), to the bit and with the same memory layout;
 - :func:`plant.platform_kernels.rehab_task_terms` compiled gives the bits of its pure-Python source (the code
   that runs under ``EPOS_HIL_NO_JIT=1``), and the hash of the kernels it compiles in is current;
+- its library calls compiled (scipy's LAPACK ``dgesv`` and numpy's BLAS called directly) give the bits of
+  the numpy and scipy calls they stand for, on seeded random matrices of mixed magnitudes and signed zeros;
 - a configuration that fails a check raises what ``dynamics_terms`` raises.
 
 Bits are compared as bytes (``-0.0`` differs from ``0.0``).
@@ -25,7 +27,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from plant import kernels, platform_kernels
+from plant import _jit, kernels, platform_kernels
 from plant.base import SingularityError, WorkspaceError
 from plant.rehab_platform import RehabPlatform, _solve, make_plant
 
@@ -94,6 +96,17 @@ def test_jacobian_dot_is_the_computation_it_was(q: np.ndarray, qd: np.ndarray) -
     new, old = PLANT.jacobian_dot(q, qd), _jacobian_dot_as_it_was(PLANT, q, qd)
     assert new.tobytes(order="A") == old.tobytes(order="A")
     assert (new.flags.c_contiguous, new.flags.f_contiguous) == (old.flags.c_contiguous, old.flags.f_contiguous)
+
+
+def test_the_one_pass_jd_qd_is_the_computation_it_was_over_the_workspace() -> None:
+    # The compiled library calls against the numpy path as it was, on states beyond the 300 above (rates up to
+    # 10 rad/s, some exactly zero or -0.0), each J_dot row times qd summed left to right.
+    for q, qd in _states(2000, 20261214):
+        qd = qd * 10.0 / 3.0
+        rows = _jacobian_dot_as_it_was(PLANT, q, qd).tolist()
+        v = qd.tolist()
+        expected = [r[0] * v[0] + r[1] * v[1] + r[2] * v[2] for r in rows]
+        assert _bits(make_plant().task_terms_floats(q, qd)[4]) == _bits(expected), (q, qd)
 
 
 def test_task_terms_floats_are_the_separate_methods_bit_for_bit() -> None:
@@ -204,3 +217,67 @@ def test_the_recorded_hash_of_the_plant_kernels_is_current() -> None:
         "plant/kernels.py changed: set plant.platform_kernels.PLANT_KERNELS_SHA256 to its new sha256 "
         f"({digest}), which also makes numba recompile the platform's task-space kernel"
     )
+
+
+# -- the library calls ----------------------------------------------------------------------------------------
+
+
+def test_the_kernel_is_compiled_where_the_jit_is_on() -> None:
+    # numpy's BLAS is found in the wheels' builds; elsewhere the kernel would silently run as Python.
+    assert platform_kernels.COMPILED == _jit.JIT_ENABLED
+    assert hasattr(platform_kernels.rehab_task_terms, "py_func") == platform_kernels.COMPILED
+
+
+def _matrices(n: int, seed: int) -> list[tuple[float, ...]]:
+    """Nine floats each: mixed signs and magnitudes (1e-6 to 1e6), some entries 0.0 or -0.0."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        m = rng.standard_normal(9) * np.exp(rng.uniform(-14.0, 14.0, 9))
+        m[rng.random(9) < 0.15] = 0.0
+        m[rng.random(9) < 0.05] = -0.0
+        out.append(tuple(m.tolist()))
+    return out
+
+
+if platform_kernels.COMPILED:
+    import numba
+
+    _COMPILED_CALLS = {
+        "lapack_solve3": numba.njit(lambda a, b: platform_kernels.lapack_solve3(a, b)),
+        "numpy_matvec3": numba.njit(lambda a, v: platform_kernels.numpy_matvec3(a, v)),
+        "numpy_matmul3": numba.njit(lambda a, b: platform_kernels.numpy_matmul3(a, b)),
+    }
+
+
+@pytest.mark.skipif(not platform_kernels.COMPILED, reason="the library calls run as Python (EPOS_HIL_NO_JIT)")
+def test_the_compiled_library_calls_are_the_numpy_and_scipy_calls_bit_for_bit() -> None:
+    a_s, b_s = _matrices(3000, 7), _matrices(3000, 8)
+    for a, b in zip(a_s, b_s):
+        v = b[:3]
+        for name, args in (("lapack_solve3", (a, b)), ("numpy_matvec3", (a, v)), ("numpy_matmul3", (a, b))):
+            expected = getattr(platform_kernels, name)(*args)
+            assert _bits(_COMPILED_CALLS[name](*args)) == _bits(expected), (name, args)
+
+
+def test_the_python_library_calls_are_what_jacobian_dot_calls() -> None:
+    # Their layouts: LAPACK's solve of Fortran-ordered systems, numpy's products of the arrays jacobian_dot has.
+    for a, b in zip(_matrices(200, 9), _matrices(200, 10)):
+        fa, fb, cb = np.array(a).reshape((3, 3), order="F"), np.array(b).reshape((3, 3), order="F"), np.array(b).reshape(3, 3)
+        info, x = platform_kernels.lapack_solve3(a, b)
+        if info != 0:  # a zero column, say
+            with pytest.raises(SingularityError):
+                _solve(fa, fb, "a")
+        else:
+            assert _bits(x) == _bits(_solve(fa, fb, "a").ravel(order="F").tolist())
+        assert _bits(platform_kernels.numpy_matvec3(a, b[:3])) == _bits((fa @ np.array(b[:3])).tolist())
+        assert _bits(platform_kernels.numpy_matmul3(b, a)) == _bits((cb @ fa).ravel().tolist())
+
+
+def test_a_singular_system_is_reported_by_lapacks_info() -> None:
+    singular = (1.0, 2.0, 0.0, 2.0, 4.0, 0.0, 0.0, 0.0, 1.0)  # column 2 = 2 column 1
+    rhs = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    info, _ = platform_kernels.lapack_solve3(singular, rhs)
+    assert info == 2
+    if platform_kernels.COMPILED:
+        assert _COMPILED_CALLS["lapack_solve3"](singular, rhs)[0] == info
