@@ -57,8 +57,10 @@ PLANT_KERNELS_SHA256: Final = "f4b2472ae785b795de0f1559a99c0806f88d9a7cbb04f4bbd
 REHAB_J_X_SINGULAR: Final = 30
 
 _Z3 = (0.0, 0.0, 0.0)
-_Z6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+_Z33 = (_Z3, _Z3, _Z3)
 
+Three = tuple[float, float, float]
+Rows = tuple[Three, Three, Three]
 Nine = tuple[float, float, float, float, float, float, float, float, float]
 
 
@@ -201,23 +203,14 @@ def _uncompiled(fn: Any) -> Any:
 @(kernel if COMPILED else _uncompiled)
 def rehab_task_terms(
     prm: tuple[float, ...], t1: float, t2: float, x: float, t1d: float, t2d: float, xd: float
-) -> tuple[
-    int,
-    tuple[float, ...],
-    tuple[float, float, float],
-    tuple[float, float, float],
-    float,
-    float,
-    tuple[float, ...],
-    tuple[float, float, float],
-]:
-    """The platform's terms at ``q = (t1, t2, x)``, ``qd = (t1d, t2d, xd)``: ``(status, M, c, g, y_p, z_p, b, a)``.
+) -> tuple[int, Rows, Three, Three, Three, Rows, Three, Three]:
+    """The platform's terms at ``q = (t1, t2, x)``, ``qd = (t1d, t2d, xd)``: ``(status, M, c, g, c + g, J, X, a)``.
 
-    ``M`` is the upper triangle ``(m00, m01, m02, m11, m12, m22)``, ``c`` and ``g`` the velocity and gravity
-    terms, ``(x, y_p, z_p)`` the platform pose, ``b`` the rows of ``y_p`` and ``z_p`` in ``B`` (six floats: the
-    rows of the Jacobian after its ``x_p`` row ``(0, 0, 1)``) and ``a = J_dot q_dot``, ``RehabPlatform.
-    jacobian_dot``'s rows times ``q_dot`` summed left to right. ``prm`` is ``RehabPlatform``'s parameter tuple
-    (see :mod:`plant.kernels`).
+    ``M`` and ``J`` are 3 rows each, ``c`` and ``g`` the velocity and gravity terms and ``c + g`` their sum per
+    element, ``X = (x, y_p, z_p)`` the platform pose and ``a = J_dot q_dot``, ``RehabPlatform.jacobian_dot``'s
+    rows times ``q_dot`` summed left to right: the values (and bits) of ``RehabPlatform.dynamics_terms`` and
+    ``jacobian_dot``. ``J`` is the rows ``x_p, y_p, z_p`` of ``B`` (the first is ``(0, 0, 1)``). ``prm`` is
+    ``RehabPlatform``'s parameter tuple (see :mod:`plant.kernels`).
 
     Notes
     -----
@@ -228,24 +221,23 @@ def rehab_task_terms(
     """
     status, yp, zp, _, _ = rehab_direct(prm, t1, t2, x)
     if status != OK:
-        return status, _Z6, _Z3, _Z3, 0.0, 0.0, _Z6, _Z3
+        return status, _Z33, _Z3, _Z3, _Z3, _Z33, _Z3, _Z3
     status, _, pose = rehab_pose(prm, t1, t2, x, yp, zp)
     if status != OK:
-        return status, _Z6, _Z3, _Z3, 0.0, 0.0, _Z6, _Z3
-    status, mass, cor, grav, rows = rehab_reduce(prm, x, pose, t1d, t2d, xd)
+        return status, _Z33, _Z3, _Z3, _Z3, _Z33, _Z3, _Z3
+    status, m, cor, grav, rows = rehab_reduce(prm, x, pose, t1d, t2d, xd)
     if status != OK:
-        return status, _Z6, _Z3, _Z3, 0.0, 0.0, _Z6, _Z3
+        return status, _Z33, _Z3, _Z3, _Z3, _Z33, _Z3, _Z3
     l1 = prm[0]
     c1, s1, c2, s2 = pose[0], pose[1], pose[2], pose[3]
     v1y, v1z, v2y, v2z, big_y1, big_y2, big_z = pose[14], pose[15], pose[16], pose[17], pose[18], pose[19], pose[20]
-    b = (rows[0], rows[1], rows[2], rows[3], rows[4], rows[5])
     # J_x = [v_1; v_2; e_x] and the diagonal J_theta (eq. 17-18), column by column.
     jx = (x, x, 1.0, v1y, v2y, 0.0, v1z, v2z, 0.0)
     j1 = l1 * (big_y1 * s1 - big_z * c1)
     j2 = l1 * (big_y2 * s2 - big_z * c2)
     info, s = lapack_solve3(jx, (j1, 0.0, 0.0, 0.0, j2, 0.0, 0.0, 0.0, -1.0))
     if info != 0:
-        return REHAB_J_X_SINGULAR, _Z6, _Z3, _Z3, 0.0, 0.0, _Z6, _Z3
+        return REHAB_J_X_SINGULAR, _Z33, _Z3, _Z3, _Z3, _Z33, _Z3, _Z3
     jac = (-s[0], -s[1], -s[2], -s[3], -s[4], -s[5], -s[6], -s[7], -s[8])  # J, column by column
     pxd, pyd, pzd = numpy_matvec3(jac, (t1d, t2d, xd))  # X_dot
     # J_x_dot (eq. 20) row by row, times J; then J_theta_dot (eq. 21) added to every entry, zeros included.
@@ -258,11 +250,14 @@ def rehab_task_terms(
     r01, r02, r10, r12, r20, r21, r22 = p[1] + 0.0, p[2] + 0.0, p[3] + 0.0, p[5] + 0.0, p[6] + 0.0, p[7] + 0.0, p[8] + 0.0
     info, s = lapack_solve3(jx, (r00, r10, r20, r01, r11, r21, r02, r12, r22))
     if info != 0:
-        return REHAB_J_X_SINGULAR, _Z6, _Z3, _Z3, 0.0, 0.0, _Z6, _Z3
+        return REHAB_J_X_SINGULAR, _Z33, _Z3, _Z3, _Z3, _Z33, _Z3, _Z3
     # J_dot = -s, whose row i is (-s[i], -s[i + 3], -s[i + 6]), times q_dot.
     a = (
         -s[0] * t1d + -s[3] * t2d + -s[6] * xd,
         -s[1] * t1d + -s[4] * t2d + -s[7] * xd,
         -s[2] * t1d + -s[5] * t2d + -s[8] * xd,
     )
-    return OK, mass, cor, grav, yp, zp, b, a
+    mass = ((m[0], m[1], m[2]), (m[1], m[3], m[4]), (m[2], m[4], m[5]))
+    bias = (cor[0] + grav[0], cor[1] + grav[1], cor[2] + grav[2])
+    jacobian = ((0.0, 0.0, 1.0), (rows[0], rows[1], rows[2]), (rows[3], rows[4], rows[5]))  # rows x_p, y_p, z_p of B
+    return OK, mass, cor, grav, bias, jacobian, (x, yp, zp), a

@@ -115,6 +115,7 @@ _PARTITIONS = {
     for key, ind, dep in (("actuated", ACTUATED, _ACTUATED_DEPENDENT), ("task", TASK, _TASK_DEPENDENT))
 }
 _EYE3 = np.eye(3)
+_F64 = np.dtype(np.float64)
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 
@@ -374,6 +375,22 @@ def _vector(values: ArrayLike, name: str, size: int = 3) -> Vector:
     if not math.isfinite(sum(v.tolist())) and not np.isfinite(v).all():
         raise ValueError(f"RehabPlatform: {name} must be finite, got {v!r}")
     return v
+
+
+def _state(q: ArrayLike, qd: ArrayLike) -> tuple[Vector, Vector, list[float], list[float]]:
+    """``_vector(q, "q")``, ``_vector(qd, "qd")`` and their floats, with one ``tolist`` each for a host's arrays.
+
+    Float arrays of shape (3,) whose six values sum to a finite number are what ``_vector`` returns as they
+    are; anything else goes through ``_vector`` (in that order), which accepts (a sum that overflowed) or
+    raises.
+    """
+    if type(q) is np.ndarray and type(qd) is np.ndarray and q.dtype is _F64 and qd.dtype is _F64:
+        if q.shape == qd.shape == (3,):
+            ql, qdl = q.tolist(), qd.tolist()
+            if math.isfinite(ql[0] + ql[1] + ql[2] + qdl[0] + qdl[1] + qdl[2]):
+                return q, qd, ql, qdl
+    qv, qdv = _vector(q, "q"), _vector(qd, "qd")
+    return qv, qdv, qv.tolist(), qdv.tolist()
 
 
 def _solve(a: Matrix, b: Matrix | Vector, what: str) -> Matrix:
@@ -1024,19 +1041,14 @@ class RehabPlatform(Plant):
         ValueError, WorkspaceError, SingularityError
             As :meth:`dynamics_terms` and :meth:`jacobian_dot`, checked in that order.
         """
-        qv, qdv = _vector(q, "q"), _vector(qd, "qd")
-        t1, t2, x = qv.tolist()
-        v0, v1, v2 = qdv.tolist()
-        status, m, cor, grav, yp, zp, b, jd_qd = platform_kernels.rehab_task_terms(
+        qv, qdv, (t1, t2, x), (v0, v1, v2) = _state(q, qd)
+        status, mass, cor, grav, bias, jac, platform, jd_qd = platform_kernels.rehab_task_terms(
             self._kernel_params, t1, t2, x, v0, v1, v2
         )
         if status != kernels.OK:
             return self._task_terms_floats_separately(qv, qdv)  # raises the failed check's exception
-        mass: FloatRows = ((m[0], m[1], m[2]), (m[1], m[3], m[4]), (m[2], m[4], m[5]))
-        jac: FloatRows = ((0.0, 0.0, 1.0), (b[0], b[1], b[2]), (b[3], b[4], b[5]))  # rows x_p, y_p, z_p of B
-        platform = (x, yp, zp)
         self._memo = (qv.tobytes(), qdv.tobytes(), (mass, cor, grav, jac, platform))
-        return mass, (cor[0] + grav[0], cor[1] + grav[1], cor[2] + grav[2]), jac, platform, jd_qd
+        return mass, bias, jac, platform, jd_qd
 
     def _task_terms_floats_separately(
         self, qv: Vector, qdv: Vector

@@ -485,8 +485,13 @@ class _TaskTermsFloats:
         return [r0 * v0 + r1 * v1 + r2 * v2 for r0, r1, r2 in jd]
 
 
+_F64 = np.dtype(np.float64)
+
+
 def _floats(values: Any) -> list[float]:
-    return values.tolist() if type(values) is np.ndarray and values.dtype == np.float64 else np.asarray(values, dtype=float).tolist()
+    # ``dtype is`` costs a third of ``dtype ==``; a float64 dtype that is another object takes the asarray branch,
+    # which returns the array itself.
+    return values.tolist() if type(values) is np.ndarray and values.dtype is _F64 else np.asarray(values, dtype=float).tolist()
 
 
 class _TaskSpaceLaw:
@@ -541,8 +546,8 @@ class _TaskSpaceLaw:
         """
         floats = self._floats
         assert floats is not None
-        qv = q if type(q) is np.ndarray and q.dtype == np.float64 else np.asarray(q, dtype=float)
-        qdv = qd if type(qd) is np.ndarray and qd.dtype == np.float64 else np.asarray(qd, dtype=float)
+        qv = q if type(q) is np.ndarray and q.dtype is _F64 else np.asarray(q, dtype=float)
+        qdv = qd if type(qd) is np.ndarray and qd.dtype is _F64 else np.asarray(qd, dtype=float)
         rp, rv, ra = _floats(reference.position), _floats(reference.velocity), _floats(reference.acceleration)
         if not (qv.shape == qdv.shape == (3,) and isinstance(rp, list) and isinstance(rv, list) and isinstance(ra, list)
                 and len(rp) == len(rv) == len(ra) == 3):  # fmt: skip
@@ -620,6 +625,23 @@ class ComputedTorqueIntegral(_TaskSpaceLaw):
         self.ki = _gain_vector(gains.ki, self.n_joints, "ki")
         self.integral = np.zeros(self.n_joints)
 
+    @property
+    def integral(self) -> Array:
+        """``S``, the rectangle sum of the errors before the next sample (m s); may be set (or changed in place).
+
+        The float path keeps it as floats between samples; the array is made when it is read, and from then on
+        it is the value (the next sample reads it back), so changing it in place works as on any array.
+        """
+        if self._integral_floats is not None:
+            self._integral = np.array(self._integral_floats)
+            self._integral_floats = None
+        return self._integral
+
+    @integral.setter
+    def integral(self, value: Array) -> None:
+        self._integral = value
+        self._integral_floats: list[float] | None = None
+
     def reset(self) -> None:
         """Integral back to zero."""
         self.integral = np.zeros(self.n_joints)
@@ -628,12 +650,14 @@ class ComputedTorqueIntegral(_TaskSpaceLaw):
     def update(self, t_s: float, q: Array, qd: Array, reference: Reference) -> Array:
         """Joint efforts (N m, N m, N for the platform) for the measured ``q``, ``qd``; advances the integral."""
         if self._floats is not None:
-            integral = np.asarray(self.integral, dtype=float).tolist()
+            integral = self._integral_floats
+            if integral is None:
+                integral = np.asarray(self._integral, dtype=float).tolist()
             done = self._update_floats(q, qd, reference, integral) if len(integral) == 3 else None
             if done is not None:
-                tau, error = done
+                tau, (e0, e1, e2) = done
                 dt = self.period_s
-                self.integral = np.array([s + e * dt for s, e in zip(integral, error)])
+                self._integral_floats = [integral[0] + e0 * dt, integral[1] + e1 * dt, integral[2] + e2 * dt]
                 return tau
         qdv = np.asarray(qd, dtype=float)
         terms = task_space_terms(self.model, q, qdv)

@@ -1,7 +1,8 @@
 """The host cycle's shortcuts against what they replace, bit for bit (the bench digests must not move).
 
 - the task-space laws' one pass over the platform (``RehabPlatform.task_terms_floats``) against the same law
-  asking ``dynamics_terms`` and ``jacobian_dot`` one after the other;
+  asking ``dynamics_terms`` and ``jacobian_dot`` one after the other; the computed torque's integral, kept as
+  floats between samples, against the array it was;
 - the loop's scalar maps of the transmissions (``hil.host.controller._transmission_map``) against the
   transmissions' own methods;
 - ``PdoValues.write_values`` against one ``write`` per value;
@@ -86,6 +87,33 @@ def test_the_impedance_one_pass_gives_the_bits_of_the_separate_calls(drawn) -> N
     reference = Reference(np.array(xd), np.array(xd_dot), np.array(xd_ddot))
     one, separate = _pair(cl.ImpedanceControl, FRICTION if friction else None)
     assert _bits(one.update(0.0, q, np.array(qd), reference)) == _bits(separate.update(0.0, q, np.array(qd), reference))
+
+
+def test_the_integral_is_the_array_it_was_and_can_be_read_changed_and_set_between_samples() -> None:
+    # The float path keeps S as floats between samples; what a reader sees (and changes) is the array the
+    # law kept before: np.array([s + e dt]) of the previous array's floats after each sample.
+    law = cl.ComputedTorqueIntegral(COUPLED, gains=cl.SEED003_EQ98)
+    q = PLATFORM.inverse_kinematics(np.array([0.02, -0.03, 0.58]))
+    qd = np.array([0.3, -0.1, 0.02])
+    reference = Reference(np.array([0.03, 0.01, 0.6]), np.array([0.1, 0.0, -0.1]), np.array([0.2, 0.5, 0.0]))
+    expected = np.zeros(3)
+    for k in range(8):
+        law.update(k * 1e-3, q, qd, reference)
+        assert law.last is not None
+        expected = np.array([s + e * law.period_s for s, e in zip(expected.tolist(), law.last.error.tolist())])
+        if k % 3 == 1:
+            continue  # not read: the next sample starts from the floats
+        seen = law.integral
+        assert seen is law.integral and _bits(seen) == _bits(expected)
+        if k == 2:
+            seen[1] += 1e-3  # in place, as on the attribute it was
+            expected[1] += 1e-3
+        if k == 5:
+            law.integral = np.array([1e-3, -2e-3, 5e-4])
+            expected = law.integral.copy()
+    assert _bits(law.integral) == _bits(expected)
+    law.reset()
+    assert _bits(law.integral) == _bits(np.zeros(3)) and law.last is None
 
 
 def test_a_plant_that_overrides_jacobian_dot_is_asked_separately() -> None:

@@ -164,6 +164,40 @@ def test_shapes_are_checked() -> None:
         PLANT.task_terms_floats(STATES[0][0], np.zeros(2))
 
 
+_Q0 = tuple(STATES[5][0].tolist())
+
+
+@pytest.mark.parametrize(
+    ("q", "qd"),
+    [
+        (np.array(_Q0), np.array([0.1, math.inf, 0.0])),  # qd not finite
+        (np.array(_Q0), np.array([math.nan, 0.0, 0.0])),
+        (np.array([math.nan, 0.0, 0.0]), np.zeros(2)),  # q's error is raised first
+        (np.zeros(2), np.array([math.nan, 0.0, 0.0])),
+        (np.array(_Q0), np.array([1e308, 1e308, 0.0])),  # finite values whose sum overflows: accepted
+        (list(_Q0), [0.1, -0.2, 0.05]),  # not arrays
+        (np.array(_Q0, dtype=np.float32), np.array([0.1, -0.2, 0.05])),
+        (np.array(_Q0 + (0.0,))[:3], np.array([1, 0, 0])),  # a view, and integers
+        (np.array(_Q0)[None, :], np.zeros(3)),
+    ],
+)
+def test_the_inputs_are_checked_as_dynamics_terms_checks_them(q: Any, qd: Any) -> None:
+    # task_terms_floats takes the arrays a host passes without _vector's second tolist; the others go through it.
+    expected: Any
+    try:
+        expected = make_plant().dynamics_terms(q, qd)
+    except (ValueError, WorkspaceError, SingularityError) as exc:
+        expected = exc
+    if isinstance(expected, Exception):
+        with pytest.raises(type(expected)) as got:
+            make_plant().task_terms_floats(q, qd)
+        assert str(got.value) == str(expected)
+    else:
+        mass, bias, jac, platform, _ = make_plant().task_terms_floats(q, qd)
+        assert _bits((mass, jac, platform)) == _bits((expected.mass, expected.jacobian, expected.platform_m))
+        assert _bits(bias) == _bits(expected.coriolis + expected.gravity)
+
+
 # -- the kernel -------------------------------------------------------------------------------------------
 
 
