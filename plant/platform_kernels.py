@@ -5,18 +5,20 @@ once per 1 ms cycle: ``M``, ``c + g``, ``J`` and ``X`` (``RehabPlatform.dynamics
 (``RehabPlatform.jacobian_dot``), all from one configuration. :func:`rehab_task_terms` gives all of it in one
 call: the direct kinematics, the pose and the reduction of :mod:`plant.kernels` in a row (as
 ``plant.kernels.rehab_mass_and_bias`` chains them), then ``jacobian_dot``'s two LAPACK solves and two matrix
-products on the same values. Like :mod:`plant.kernels`, each function is :func:`plant._jit.kernel`: compiled by
-numba unless ``EPOS_HIL_NO_JIT`` is set, the pure-Python source otherwise, with the same bits (no
+products on the same values. Like the kernels of :mod:`plant.kernels` it is a :func:`plant._jit.kernel`:
+compiled by numba unless ``EPOS_HIL_NO_JIT`` is set, the pure-Python source otherwise, with the same bits (no
 ``fastmath``: no fused multiply-add, no reordered sums).
 
 The solves and products are not written out as float arithmetic: their bits are those of the libraries that
 ``jacobian_dot`` has always called (LAPACK's ``dgesv`` through scipy, and numpy's ``@``, whose BLAS fuses
 multiply-adds), so the kernel calls those same routines with the same arguments. :func:`lapack_solve3`,
 :func:`numpy_matvec3` and :func:`numpy_matmul3` are those calls on flat tuples: in Python the numpy and scipy
-calls themselves; compiled, the routines those calls reach (scipy's ``cython_lapack.dgesv``, and the
-``cblas_dgemv`` and ``cblas_dgemm`` of the BLAS numpy is linked against, with the orders, transpositions and
-leading dimensions that numpy's matmul passes for these layouts). Where that BLAS cannot be found (a numpy
-built against another library), :func:`rehab_task_terms` stays Python (calling the compiled kernels of
+calls themselves; compiled, the routines those calls reach (scipy's LAPACK ``dgesv``, through
+``scipy.linalg.cython_lapack``, and the ``cblas_dgemv`` and ``cblas_dgemm`` of the BLAS numpy is linked
+against, with the orders, transpositions and leading dimensions that numpy's matmul passes for these layouts).
+``tests/unit/plant/test_platform_terms.py`` holds the compiled calls to numpy's and scipy's own on random
+matrices, so a numpy that multiplies these arrays some other way fails there. Where that BLAS cannot be found
+(a numpy built against another library), :func:`rehab_task_terms` stays Python (calling the compiled kernels of
 :mod:`plant.kernels`), with the same bits.
 
 numba caches a compiled function by its own file only, and the kernels of :mod:`plant.kernels` called from
