@@ -397,6 +397,9 @@ class EposDrive:
         self.store_restore = StoreRestore(self.store, self.storage, lambda: not self.state_machine.power_enabled)
 
         self._inbound: list[CanFrame] = []
+        if type(self).receive is EposDrive.receive:
+            # What receive does, without its call: a scheduler delivers every frame to every drive.
+            self.receive = self._inbound.append  # type: ignore[method-assign]
         # Frames made by the frames begin_quiet_ticks took in, for a tick that then ran the ordinary way.
         self._dispatched: list[CanFrame] = []
         self._next_tick_us = 0
@@ -1165,15 +1168,15 @@ class EposDrive:
 
     def _take_inbound(self, now_us: int, out: list[CanFrame]) -> None:
         """Dispatch the latched frames due at ``now_us`` (stamped no later), in arrival order; later ones wait."""
-        inbound = self._inbound
+        inbound = self._inbound  # changed in place only: `receive` may be its append (__init__)
         for frame in inbound:
             if frame.timestamp_us > now_us:
                 due = [f for f in inbound if f.timestamp_us <= now_us]
-                self._inbound = [f for f in inbound if f.timestamp_us > now_us]
+                inbound[:] = [f for f in inbound if f.timestamp_us > now_us]
                 break
         else:
-            due = inbound
-            self._inbound = []
+            due = inbound.copy()
+            inbound.clear()
         # Most frames are other nodes' PDOs, which `_dispatch` only counts as ignored: those are counted here, from
         # the identifiers it would look at (kept for the store revision and the PDO configuration they come from).
         # A frame it handles may change either, so that the set is looked at again after each.

@@ -293,6 +293,9 @@ class Scheduler:
             group = FreeQuietGroup.for_drives(self.drives, quiet_ticks=quiet_ticks)  # loads its kernel meanwhile
         self._quiet_group: Any = None if quiet_ticks is False else group
         self._index_of = {drive.node_id: index for index, drive in enumerate(self.drives)}
+        # Each drive's node ID and receive, taken once (a delivery calls them for every frame and drive).
+        self._node_ids = tuple(drive.node_id for drive in self.drives)
+        self._receivers = tuple(drive.receive for drive in self.drives)
 
     @property
     def now_us(self) -> int:
@@ -343,27 +346,29 @@ class Scheduler:
 
     def _deliver(self, t_us: int) -> None:
         """Step (a) with the ideal medium: the drives' own frames of the previous tick, then the outside frames."""
-        drives = self.drives
-        monitor = self.monitor
+        receivers = self._receivers
         echo = self._echo
         if echo:
             self._echo = []
             for sender, frame in echo:
-                stamped = _stamped(frame, t_us)
-                for index, drive in enumerate(drives):
+                stamped = frame if frame.timestamp_us == t_us else restamped(frame, t_us)
+                for index, receive in enumerate(receivers):
                     if index != sender:
-                        drive.receive(stamped)
+                        receive(stamped)
         inbox = self._inbox
-        while inbox:
-            frame, origin = inbox.popleft()
-            stamped = _stamped(frame, t_us)
-            self._queued += 1
-            self._frames_in += 1
-            if monitor is not None:
-                monitor(stamped)
-            for drive in drives:
-                if drive.node_id != origin:
-                    drive.receive(stamped)
+        if inbox:
+            monitor = self.monitor
+            node_ids = self._node_ids
+            while inbox:
+                frame, origin = inbox.popleft()
+                stamped = frame if frame.timestamp_us == t_us else restamped(frame, t_us)
+                self._queued += 1
+                self._frames_in += 1
+                if monitor is not None:
+                    monitor(stamped)
+                for node_id, receive in zip(node_ids, receivers):
+                    if node_id != origin:
+                        receive(stamped)
 
     def _advance_and_send(self, t_us: int) -> None:
         """Steps (b) and (c) with the ideal medium, then ``now_us`` on by one tick."""
