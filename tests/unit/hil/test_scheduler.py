@@ -154,3 +154,29 @@ def test_scheduler_sink_exception_propagates() -> None:
 
     with pytest.raises(RuntimeError, match="sink broke"):
         Scheduler([EchoDrive(1)], sink=sink).step()
+
+
+def test_a_drive_subclass_that_overrides_receive_gets_every_frame_through_it() -> None:
+    # EposDrive's own receive is its frame list's append (taken once by the scheduler); a subclass's override must
+    # still be the one called, and the frames it passes on still reach the drive's tick.
+    from epos import EposDrive
+
+    class Counting(EposDrive):
+        def __init__(self, node_id: int) -> None:
+            super().__init__(node_id)
+            self.seen: list[int] = []
+
+        def receive(self, frame: CanFrame) -> None:
+            self.seen.append(frame.can_id)
+            super().receive(frame)
+
+    counting, plain = Counting(1), EposDrive(2)
+    assert plain.receive == plain._inbound.append and counting.receive.__func__ is Counting.receive
+    scheduler = Scheduler([counting, plain], quiet_ticks=False)
+    scheduler.run_until(1000)
+    ignored = counting.frames_ignored
+    scheduler.inject(CanFrame(0x123, b"\x01"))  # nobody's identifier: counted as ignored by both drives
+    scheduler.run_until(1200)
+    assert 0x123 in counting.seen and 0x702 in counting.seen  # the other drive's boot-up, then the frame
+    assert counting.frames_ignored == ignored + 1
+    assert counting._inbound == [] and plain._inbound == []
