@@ -67,7 +67,7 @@ class ObjectStore:
         self.revision = 0
         #: Counts :meth:`add_reader` calls: a function from :meth:`value_getter` holds until this moves.
         self.readers_revision = 0
-        self._limits: dict[tuple[int, int], tuple[int, int]] = {}  # (min, max) of the entries written so far
+        self._limits: dict[tuple[int, int], tuple[int, int]] = {}  # (min, max) of the entries written or given a writer
         self.reset_to_defaults()
 
     # -- plumbing ---------------------------------------------------------------------------
@@ -195,6 +195,43 @@ class ObjectStore:
         if listeners:
             for listener in listeners:
                 listener(subindex, value)
+
+    def checked_writer(self, entry: EntrySpec) -> Callable[[Value], None]:
+        """A function of one value that does what ``write_checked(entry, value)`` does, raising what it raises.
+
+        For a caller that writes the same entry often (the fields of an RxPDO): what ``write_checked`` derives from
+        the entry (its key, its limits) is derived once; validators and listeners are looked up at each call, as
+        there.
+        """
+        index = entry.index
+        subindex = entry.subindex
+        key = (index, subindex)
+        limits = self._limits.get(key)
+        if limits is None:
+            limits = self._limits[key] = (entry.min_value, entry.max_value)
+        low, high = limits
+        values = self._values
+        validators_of = self._validators.get
+        listeners_of = self._listeners.get
+
+        def write(value: Value) -> None:
+            if isinstance(value, int):
+                if value > high:
+                    raise SdoAbortError(SdoAbort.VALUE_TOO_HIGH)
+                if value < low:
+                    raise SdoAbortError(SdoAbort.VALUE_TOO_LOW)
+            validators = validators_of(index)
+            if validators:
+                for validator in validators:
+                    validator(subindex, value)
+            values[key] = value
+            self.revision += 1
+            listeners = listeners_of(index)
+            if listeners:
+                for listener in listeners:
+                    listener(subindex, value)
+
+        return write
 
     def pdo_write(self, entry: EntrySpec, data: bytes) -> bool:
         """Apply one field of a received PDO; returns ``False`` if it was refused.

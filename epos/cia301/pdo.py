@@ -142,24 +142,42 @@ class _TxCodec(NamedTuple):
     pack: Callable[..., bytes] | None
 
 
-def _pack(codec: _TxCodec, getters: Sequence[Callable[[], Value]]) -> bytes:
-    """The payload of the mapped values now (``getters``: one ``ObjectStore.value_getter`` per key), each
-    little-endian, as ``epos.objdict.encode_value`` encodes the integer entries a mapping can hold.
+def _sampler(codec: _TxCodec, getters: Sequence[Callable[[], Value]]) -> Callable[[], bytes]:
+    """A function of no arguments that returns the payload of the mapped values at the time of the call
+    (``getters``: one ``ObjectStore.value_getter`` per key, called in mapping order), each little-endian, as
+    ``epos.objdict.encode_value`` encodes the integer entries a mapping can hold.
 
     The struct packs them in one call; a value it refuses (out of range, not an integer) goes through
-    ``int.to_bytes``, which raises what it always raised.
+    ``int.to_bytes``, which raises what it always raised. Up to four getters are called by name into a tuple,
+    which costs less than ``map`` into a list: a synchronous TPDO is sampled at every SYNC.
     """
-    values = [*map(call, getters)]
-    pack = codec.pack
-    if pack is not None:
-        try:
-            return pack(*values)
-        except struct.error:
-            pass
-    return b"".join(
-        value.to_bytes(size, "little", signed=signed)  # type: ignore[union-attr]
-        for value, (size, signed) in zip(values, codec.formats)
-    )
+    pack, formats = codec.pack, codec.formats
+
+    def packed(values: Sequence[Value]) -> bytes:
+        if pack is not None:
+            try:
+                return pack(*values)
+            except struct.error:
+                pass
+        return b"".join(
+            value.to_bytes(size, "little", signed=signed)  # type: ignore[union-attr]
+            for value, (size, signed) in zip(values, formats)
+        )
+
+    count = len(getters)
+    if count == 1:
+        (a,) = getters
+        return lambda: packed((a(),))
+    if count == 2:
+        a, b = getters
+        return lambda: packed((a(), b()))
+    if count == 3:
+        a, b, c = getters
+        return lambda: packed((a(), b(), c()))
+    if count == 4:
+        a, b, c, d = getters
+        return lambda: packed((a(), b(), c(), d()))
+    return lambda: packed([*map(call, getters)])
 
 
 @dataclass(slots=True)
@@ -313,7 +331,8 @@ class PdoService:
         The drive's dictionary. The service installs validators and listeners on the eight
         communication and eight mapping records, samples TPDO data as ``store.get`` reads it (through
         ``store.value_getter``, bound again when ``store.readers_revision`` moves) and applies RPDO fields
-        as ``store.pdo_write`` does (``store.write_checked`` field by field; a refused field is dropped).
+        as ``store.pdo_write`` does (``store.write_checked`` field by field, through ``store.checked_writer``; a
+        refused field is dropped).
     report_error : callable
         ``report_error(emcy_code)`` signals a communication error (0x8150, 0x8210); the drive
         turns it into an EMCY and its fault reaction.
@@ -367,11 +386,13 @@ class PdoService:
         self._rx_by_id: dict[int, tuple[int, int, bool]] = {}
         self._rx_unpack: tuple[Callable[[bytes], tuple[int, ...]] | None, ...] = ()
         self._tx_codecs: tuple[_TxCodec, ...] = ()
-        # Per TPDO the functions that read its mapped values, and the synchronous TPDOs with their CAN-IDs, codecs
+        # Per TPDO the function that samples its payload (`_sampler`), and the synchronous TPDOs with their CAN-IDs
         # and those functions; bound again when the store's readers change (`_bind_getters`).
-        self._tx_getters: tuple[tuple[Callable[[], Value], ...], ...] = ()
-        self._sync_tx: tuple[tuple[Tpdo, int, _TxCodec, tuple[Callable[[], Value], ...]], ...] = ()
+        self._tx_samplers: tuple[Callable[[], bytes], ...] = ()
+        self._sync_tx: tuple[tuple[Tpdo, int, Callable[[], bytes]], ...] = ()
         self._getters_revision = -1
+        # Per RPDO the functions that write its fields (`ObjectStore.checked_writer`), in mapping order.
+        self._rx_writers: tuple[tuple[Callable[[Value], None], ...], ...] = ()
         #: The CAN-IDs of the valid PDOs (what :meth:`handles` accepts, extended and error frames aside).
         self.can_ids: frozenset[int] = frozenset()
         self.rpdos: tuple[Rpdo, ...] = tuple(
@@ -505,8 +526,8 @@ class PdoService:
             if self._getters_revision != self._store.readers_revision:
                 self._bind_getters()
             # Sampled and sent one after the other (what `_transmit` does without an event), in number order.
-            for tpdo, can_id, codec, getters in self._sync_tx:
-                tpdo.last_data = data = _pack(codec, getters)
+            for tpdo, can_id, sample in self._sync_tx:
+                tpdo.last_data = data = sample()
                 frames.append(new_frame(can_id, data, False, False, None, now_us, False))
         return frames
 
@@ -623,20 +644,19 @@ class PdoService:
         """Write an RxPDO's fields in mapping order, each checked as ``ObjectStore.pdo_write`` checks it (a refused
         field is dropped, the others are written)."""
         index = rpdo_number - 1
-        layout = self._rx_layouts[index]
         unpack = self._rx_unpack[index]
         if unpack is not None and len(data) == self._rx_sizes[index]:
-            # The values int.from_bytes gives, decoded in one call (decoding has no side effects).
-            write_checked = self._store.write_checked
-            for (entry, _), value in zip(layout, unpack(data)):
+            # The values int.from_bytes gives, decoded in one call (decoding has no side effects), each written by
+            # the entry's checked writer (write_checked).
+            for write, value in zip(self._rx_writers[index], unpack(data)):
                 try:
-                    write_checked(entry, value)
+                    write(value)
                 except SdoAbortError:
                     pass
             return
         pdo_write = self._store.pdo_write
         offset = 0
-        for entry, size in layout:
+        for entry, size in self._rx_layouts[index]:
             pdo_write(entry, data[offset : offset + size])
             offset += size
 
@@ -645,16 +665,16 @@ class PdoService:
         the integer entries a mapping can hold."""
         if self._getters_revision != self._store.readers_revision:
             self._bind_getters()
-        index = tpdo.number - 1
-        return _pack(self._tx_codecs[index], self._tx_getters[index])
+        return self._tx_samplers[tpdo.number - 1]()
 
     def _bind_getters(self) -> None:
-        """The functions reading each TPDO's mapped values, for the store's readers as they are now."""
+        """The functions sampling each TPDO's mapped values, for the store's readers as they are now."""
         value_getter = self._store.value_getter
-        self._tx_getters = tuple(tuple(value_getter(*key) for key in codec.keys) for codec in self._tx_codecs)
+        self._tx_samplers = tuple(
+            _sampler(codec, [value_getter(*key) for key in codec.keys]) for codec in self._tx_codecs
+        )
         self._sync_tx = tuple(
-            (tpdo, tpdo.can_id, self._tx_codecs[tpdo.number - 1], self._tx_getters[tpdo.number - 1])
-            for tpdo in self._sync_tpdos
+            (tpdo, tpdo.can_id, self._tx_samplers[tpdo.number - 1]) for tpdo in self._sync_tpdos
         )
         self._getters_revision = self._store.readers_revision
 
@@ -791,6 +811,8 @@ class PdoService:
             rx_struct = _struct_for([(_entry_size(entry), entry.signed) for entry in rpdo.entries])
             unpackers.append(None if rx_struct is None else rx_struct.unpack)
         self._rx_unpack = tuple(unpackers)
+        checked_writer = self._store.checked_writer
+        self._rx_writers = tuple(tuple(checked_writer(entry) for entry in rpdo.entries) for rpdo in self.rpdos)
         codecs: list[_TxCodec] = []
         for layout in self._tx_layouts:
             formats = tuple((size, signed) for _, _, size, signed in layout)

@@ -1,22 +1,28 @@
 """The drive's frame path keeps CiA 301's rules while it takes its short cuts.
 
 TPDOs are packed and RxPDOs unpacked with one ``struct`` call per PDO, the PDO service keeps the functions that
-read its mapped values, ``EposDrive._dispatch`` skips frames no service of the drive takes with one look-up, and
-the tick re-derives its cached stored values only from the entries that changed. These tests check the results
-against the field-by-field rules (``epos.objdict.encode_value`` / ``decode_value``, the order of checks in
+read its mapped values and write its RPDO fields (``ObjectStore.checked_writer``), ``EposDrive._dispatch`` skips
+frames no service of the drive takes with one look-up, and the tick re-derives its cached stored values only from
+the entries that changed. These tests check the results against the field-by-field rules
+(``epos.objdict.encode_value`` / ``decode_value``, ``ObjectStore.write_checked``, the order of checks in
 ``_dispatch``) for every kind of value and change.
 """
 
 from __future__ import annotations
 
 import random
+from typing import Any
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from canopen_dict import load_dictionary
 from epos import EposDrive
 from epos.cia301.nmt import NmtState
+from epos.cia301.sdo_abort import SdoAbortError
 from epos.frames import CanFrame
-from epos.objdict import decode_value, encode_value
+from epos.objdict import ObjectStore, decode_value, encode_value
 
 TICK_US = 100
 SYNC_ID = 0x080
@@ -126,16 +132,89 @@ def test_rxpdo_fields_are_each_decoded_in_turn(words: tuple[int, ...], synchrono
         t += TICK_US
 
 
-def test_rxpdo_field_refused_is_dropped_and_the_others_written() -> None:
+@pytest.mark.parametrize("synchronous", [True, False])
+def test_rxpdo_field_refused_is_dropped_and_the_others_written(synchronous: bool) -> None:
     # 0x6086 takes 0 or 1 only (a validator), 0x2030 anything: the refused middle field leaves the others alone.
     words = (0x20300010, 0x60860010, 0x607A0020)
-    drive, t = _drive(rx_words=words, rx_sync=False)
+    drive, t = _drive(rx_words=words, rx_sync=synchronous)
     store = drive.store
     store.set(0x6086, 0, 1)
     payload = (-1234).to_bytes(2, "little", signed=True) + (7).to_bytes(2, "little") + (-5).to_bytes(4, "little", signed=True)
     drive.receive(CanFrame(0x201, payload, timestamp_us=t))
+    if synchronous:
+        drive.receive(CanFrame(SYNC_ID, b"", timestamp_us=t))
     drive.advance(t)
     assert (store.stored(0x2030), store.stored(0x6086), store.stored(0x607A)) == (-1234, 1, -5)
+
+
+def test_rxpdo_field_out_of_its_range_is_dropped() -> None:
+    # 0x6410:02 takes 0..25000 (EDS limits): 30000 is refused with "value too high", the next field written.
+    drive, t = _drive(rx_words=(0x64100210, 0x20300010))
+    store = drive.store
+    before = store.stored(0x6410, 2)
+    drive.receive(CanFrame(0x201, (30000).to_bytes(2, "little") + (77).to_bytes(2, "little"), timestamp_us=t))
+    drive.receive(CanFrame(SYNC_ID, b"", timestamp_us=t))
+    drive.advance(t)
+    assert (store.stored(0x6410, 2), store.stored(0x2030)) == (before, 77)
+
+
+def test_rxpdo_remapped_writes_its_new_entries() -> None:
+    drive, t = _drive(rx_words=(0x20300010,))
+    store = drive.store
+    drive.receive(CanFrame(0x201, (5).to_bytes(2, "little"), timestamp_us=t))
+    drive.receive(CanFrame(SYNC_ID, b"", timestamp_us=t))
+    drive.advance(t)
+    assert store.stored(0x2030) == 5
+    t += TICK_US
+    drive.receive(CanFrame(0x000, bytes([0x80, 1]), timestamp_us=t))  # NMT Enter Pre-operational: remap
+    drive.advance(t)
+    _map(drive, 0x1600, (0x607A0020, 0x60C40608))  # I32, then U8 limited to 0..1
+    t += TICK_US
+    drive.receive(CanFrame(0x000, bytes([0x01, 1]), timestamp_us=t))
+    drive.advance(t)
+    for value, clear in ((-99, 1), (123, 2)):  # 2 is out of 0x60C4:06's range: dropped, 0x607A written
+        t += TICK_US
+        drive.receive(CanFrame(0x201, value.to_bytes(4, "little", signed=True) + bytes([clear]), timestamp_us=t))
+        drive.receive(CanFrame(SYNC_ID, b"", timestamp_us=t))
+        drive.advance(t)
+        assert store.stored(0x607A) == value and store.stored(0x60C4, 6) == 1
+    assert store.stored(0x2030) == 5  # no longer mapped
+
+
+def test_rxpdo_sees_hooks_installed_after_the_mapping() -> None:
+    drive, t = _drive(rx_words=(0x20300010,))
+    store = drive.store
+    seen: list[int | bytes] = []
+
+    def no_negatives(_sub: int, value: int | bytes) -> None:
+        if isinstance(value, int) and value < 0:
+            raise SdoAbortError(0x06090030, "negative")
+
+    store.add_validator(0x2030, no_negatives)
+    store.add_listener(0x2030, lambda _sub, value: seen.append(value))
+    for value in (-5, 9):
+        drive.receive(CanFrame(0x201, value.to_bytes(2, "little", signed=True), timestamp_us=t))
+        drive.receive(CanFrame(SYNC_ID, b"", timestamp_us=t))
+        drive.advance(t)
+        t += TICK_US
+    assert store.stored(0x2030) == 9 and seen == [9]
+
+
+@pytest.mark.parametrize("count", range(1, 9))
+def test_txpdo_of_every_length_is_each_value_encoded_in_turn(count: int) -> None:
+    # One-byte objects (two stored, one live), so that eight fit: the samplers of one to four getters and the rest.
+    words = tuple((0x60600008, 0x60980008, 0x60610008)[n % 3] for n in range(count))
+    drive, t = _drive(tx_words=words)
+    entries = _entries(drive, words)
+    store = drive.store
+    rng = random.Random(count)
+    for _ in range(5):
+        for entry in entries:
+            if not store.has_reader(entry.index, entry.subindex):
+                store.set(entry.index, entry.subindex, _random_value(entry, rng))
+        (frame,) = _sync(drive, t)
+        assert frame.data == b"".join(encode_value(e, store.get(e.index, e.subindex)) for e in entries)
+        t += TICK_US
 
 
 def test_rxpdo_longer_than_its_mapping_uses_the_first_bytes_and_a_shorter_one_is_an_error() -> None:
@@ -230,3 +309,57 @@ def test_value_getter_is_what_get_returns() -> None:
     assert live() == store.get(0x6041)
     with pytest.raises(KeyError):
         store.value_getter(0x2030, 9)
+
+
+# -- ObjectStore.checked_writer against write_checked ----------------------------------------------------------
+
+# Entries without hooks, with EDS limits, with a validator and with a listener (added by the test).
+WRITTEN = ((0x2030, 0), (0x60C4, 6), (0x6410, 2), (0x6086, 0), (0x6040, 0))
+
+
+def _hooked(store: ObjectStore, calls: list[tuple[Any, ...]]) -> None:
+    def odd_refused(sub: int, value: int | bytes) -> None:
+        calls.append(("validate", sub, value))
+        if isinstance(value, int) and value % 2:
+            raise SdoAbortError(0x06090030, "odd")
+
+    store.add_validator(0x6086, odd_refused)
+    store.add_listener(0x6040, lambda sub, value: calls.append(("listen", sub, value)))
+
+
+def _outcome(write: Any, value: Any) -> Any:
+    try:
+        write(value)
+    except SdoAbortError as exc:
+        return ("abort", exc.code)
+    return None
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    writes=st.lists(
+        st.tuples(st.sampled_from(WRITTEN), st.integers(-70_000, 70_000) | st.sampled_from([1, 25000, 25001, b"\x01"])),
+        max_size=30,
+    ),
+    hooks_first=st.booleans(),
+)
+def test_checked_writer_does_what_write_checked_does(
+    writes: list[tuple[tuple[int, int], Any]], hooks_first: bool
+) -> None:
+    checked, fast = ObjectStore(load_dictionary(1)), ObjectStore(load_dictionary(1))
+    calls_checked: list[tuple[Any, ...]] = []
+    calls_fast: list[tuple[Any, ...]] = []
+    if hooks_first:
+        _hooked(checked, calls_checked)
+        _hooked(fast, calls_fast)
+    writers = {key: fast.checked_writer(fast.entry(*key)) for key in WRITTEN}
+    if not hooks_first:  # installed after the writers were made: called all the same
+        _hooked(checked, calls_checked)
+        _hooked(fast, calls_fast)
+    for key, value in writes:
+        entry = checked.entry(*key)
+        assert _outcome(lambda v: checked.write_checked(entry, v), value) == _outcome(writers[key], value)
+        assert checked.stored(*key) == fast.stored(*key)
+        assert checked.revision == fast.revision
+    assert calls_checked == calls_fast
+
