@@ -459,7 +459,8 @@ class EposDrive:
 
     @staticmethod
     def _to_int16_ma(current_a: float) -> int:
-        return max(-32768, min(32767, a_to_ma(current_a)))
+        ma = a_to_ma(current_a)
+        return -32768 if ma < -32768 else 32767 if ma > 32767 else ma  # max/min cost ten times as much
 
     def _validate_mode(self, _sub: int, value: int | bytes) -> None:
         try:
@@ -621,7 +622,7 @@ class EposDrive:
             extra |= _SW_TARGET_REACHED
         if self.position_referenced:
             extra |= _SW_POSITION_REFERENCED
-        return sm.statusword(remote=self.nmt.state is _NMT_OPERATIONAL, extra=int(extra))
+        return sm.statusword(remote=self.nmt.state is _NMT_OPERATIONAL, extra=extra)
 
     def _position_demand_qc(self) -> int:
         """0x6062: the demand of the position regulator (the actual position outside the position modes)."""
@@ -649,7 +650,8 @@ class EposDrive:
 
     def position_actual_qc(self) -> int:
         """0x6064: encoder count since the last reset, wrapped to INT32."""
-        return _int32(self.encoder.count(self.motor.angle_rad) - self._position_offset_qc)
+        value = (self.encoder.count(self.motor.angle_rad) - self._position_offset_qc) & _INT32_MASK
+        return value - (1 << 32) if value & 0x80000000 else value  # _int32, inline: a TPDO samples it at every SYNC
 
     # -- the supply ---------------------------------------------------------------------------
 

@@ -104,6 +104,7 @@ _POWER_STATES: Final[frozenset[State402]] = frozenset(
 )
 
 _REMOTE_BIT: Final[int] = int(StatusWord.REMOTE)  # a plain int: IntFlag arithmetic is slow on Python 3.11
+_NOT_EXTRA_STATUS_BITS: Final[int] = ~EXTRA_STATUS_BITS
 
 #: The states with the power stage on (:attr:`DeviceStateMachine.power_enabled`).
 POWER_STATES: Final = _POWER_STATES
@@ -195,6 +196,7 @@ class DeviceStateMachine:
         self._refresh_us = refresh_us
         self._measure_init_us = measure_init_us
         self._state = _ST_START
+        self._pattern = _ST_START.statusword_pattern  # a plain int, kept by `_enter`
         self._controlword = 0
         self._command_pending = False
         self._fault_reset_edge = False
@@ -438,12 +440,12 @@ class DeviceStateMachine:
         ValueError
             If ``extra`` has a bit outside `EXTRA_STATUS_BITS`.
         """
-        if extra & ~EXTRA_STATUS_BITS:
+        if extra & _NOT_EXTRA_STATUS_BITS:
             raise ValueError(
                 f"statusword extra bits 0x{extra:04X} touch bits the state machine owns "
                 f"(allowed: 0x{EXTRA_STATUS_BITS:04X})"
             )
-        value = self._state.statusword_pattern | extra
+        value = self._pattern | extra
         if remote:
             value |= _REMOTE_BIT
         return int(value)
@@ -553,6 +555,7 @@ class DeviceStateMachine:
 
     def _enter(self, state: State402, transition: int, at_us: int | None) -> None:
         self._state = state
+        self._pattern = state.statusword_pattern
         self._state_since_us = at_us
         self._log.append(transition)
         self._quick_stop_ramp_done = False

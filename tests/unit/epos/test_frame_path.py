@@ -18,6 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from canopen_dict import load_dictionary
+from canopen_dict.units import a_to_ma
 from epos import EposDrive
 from epos.cia301.nmt import NmtState
 from epos.cia301.sdo_abort import SdoAbortError
@@ -309,6 +310,22 @@ def test_value_getter_is_what_get_returns() -> None:
     assert live() == store.get(0x6041)
     with pytest.raises(KeyError):
         store.value_getter(0x2030, 9)
+
+
+@pytest.mark.parametrize("current_a", [40.0, 32.7675, 32.7674, -0.0005, -32.7685, -32.7684, -40.0])
+def test_current_actual_is_saturated_to_int16_as_max_and_min_saturate(current_a: float) -> None:
+    drive = EposDrive(1)
+    drive.current_sample_a = current_a
+    assert drive.store.get(0x6078) == max(-32768, min(32767, a_to_ma(current_a)))
+
+
+@pytest.mark.parametrize("offset_qc", [0, 5, -(2**31), 2**31, 2**31 - 1, -(2**32) - 3, 2**40])
+def test_position_actual_wraps_to_int32(offset_qc: int) -> None:
+    drive = EposDrive(1)
+    drive.motor.angle_rad = 12.3
+    drive._position_offset_qc = offset_qc
+    count = drive.encoder.count(drive.motor.angle_rad) - offset_qc
+    assert drive.store.get(0x6064) == (count + 2**31) % 2**32 - 2**31
 
 
 # -- ObjectStore.checked_writer against write_checked ----------------------------------------------------------
