@@ -132,7 +132,9 @@ class HomingMode:
         self._period_s = period_s
         self._phase = _Phase.IDLE
         self._start_latched = False
-        self._previous_bit4 = False
+        #: Bit 4 (homing operation start) of the last controlword written (`controlword_written`); read-only. A
+        #: write with bit 4 at this level changes nothing in the mode.
+        self.controlword_bit4 = False
         self.reset(0.0)
 
     def reset(self, position_rad: float) -> None:
@@ -159,9 +161,9 @@ class HomingMode:
     def controlword_written(self, value: int) -> None:
         """Latch a 0 -> 1 change of bit 4 between writes (a start raised and lowered within 1 ms counts)."""
         bit4 = bool(value & _CW_HOMING_OPERATION_START)
-        if bit4 and not self._previous_bit4:
+        if bit4 and not self.controlword_bit4:
             self._start_latched = True
-        self._previous_bit4 = bit4
+        self.controlword_bit4 = bit4
 
     def shift(self, delta_rad: float) -> None:
         """The drive redefined the position frame by ``delta_rad``: move every stored position with it."""

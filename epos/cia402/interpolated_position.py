@@ -100,7 +100,10 @@ class InterpolatedPositionMode:
         self.enabled = False
         self.status_errors = 0
         self.status_warnings = 0
-        self._previous_bit4 = False
+        #: Bit 4 (enable IP mode) of the last controlword written (`controlword_written`); read-only. A write with
+        #: bit 4 at this level changes nothing in the mode: with bit 4 at 0 the mode is disarmed since that write
+        #: (only a rising edge arms it).
+        self.controlword_bit4 = False
         self._armed = False
         self.reset(0.0)
 
@@ -189,11 +192,11 @@ class InterpolatedPositionMode:
     def controlword_written(self, value: int) -> None:
         """Latch a rising edge of bit 4 (enable IP mode); a falling edge disarms it."""
         bit4 = bool(value & _CW_ENABLE_IP_MODE)
-        if bit4 and not self._previous_bit4:
+        if bit4 and not self.controlword_bit4:
             self._armed = True
         elif not bit4:
             self._armed = False
-        self._previous_bit4 = bit4
+        self.controlword_bit4 = bit4
 
     @property
     def status_bits(self) -> int:

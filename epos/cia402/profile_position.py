@@ -137,14 +137,16 @@ class ProfilePositionMode:
     """
 
     __slots__ = (
-        "_period_s", "_trajectory", "_plan_start", "_sample", "_target", "_pending", "_edge", "_bit4",
+        "_period_s", "_trajectory", "_plan_start", "_sample", "_target", "_pending", "_edge",
         "_halted", "_move_active", "_acknowledge", "_target_reached", "_window_timer",
-        "demand_position", "demand_velocity", "demand_acceleration",
+        "controlword_bit4", "demand_position", "demand_velocity", "demand_acceleration",
     )
 
     def __init__(self, period_s: float = 1e-3) -> None:
         self._period_s = period_s
-        self._bit4 = False
+        #: Bit 4 (new set-point) of the last controlword written (`controlword_written`); read-only. A write with
+        #: bit 4 at this level changes nothing in the mode.
+        self.controlword_bit4 = False
         self._edge: _SetPoint | None = None
         self.reset(0.0)
 
@@ -177,12 +179,12 @@ class ProfilePositionMode:
         so that an edge needs a 0 -> 1 change seen while the mode runs.
         """
         bit4 = bool(controlword & _CW_NEW_SET_POINT)
-        if bit4 and not self._bit4 and accept:
+        if bit4 and not self.controlword_bit4 and accept:
             self._edge = _SetPoint(
                 bool(controlword & _CW_CHANGE_SET_IMMEDIATELY),
                 bool(controlword & _CW_ABS_REL),
             )
-        self._bit4 = bit4
+        self.controlword_bit4 = bit4
 
     def step(
         self, controlword: int, target_qc: int, actual: float, params: PositionProfileParameters,

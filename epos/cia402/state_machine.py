@@ -246,6 +246,11 @@ class DeviceStateMachine:
         ValueError
             If ``value`` does not fit in 16 bits.
         """
+        if type(value) is int and value == self._controlword:
+            # The value written last, again (a cyclic host's every write): no edge of bit 7, still a command to act on.
+            self._controlword = value
+            self._command_pending = True
+            return
         if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 0xFFFF:
             raise ValueError(f"controlword 0x6040 must be 0..0xFFFF, got {value!r}")
         if value & _CW_FAULT_RESET and not self._controlword & _CW_FAULT_RESET:

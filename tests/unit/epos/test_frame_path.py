@@ -2,10 +2,11 @@
 
 TPDOs are packed and RxPDOs unpacked with one ``struct`` call per PDO, the PDO service keeps the functions that
 read its mapped values and write its RPDO fields (``ObjectStore.checked_writer``), ``EposDrive._dispatch`` skips
-frames no service of the drive takes with one look-up, and the tick re-derives its cached stored values only from
-the entries that changed. These tests check the results against the field-by-field rules
-(``epos.objdict.encode_value`` / ``decode_value``, ``ObjectStore.write_checked``, the order of checks in
-``_dispatch``) for every kind of value and change.
+frames no service of the drive takes with one look-up, the controlword reaches the modes only when it changes
+their bit 4, and the tick re-derives its cached stored values only from the entries that changed. These tests
+check the results against the field-by-field rules (``epos.objdict.encode_value`` / ``decode_value``,
+``ObjectStore.write_checked``, the order of checks in ``_dispatch``, every write handed to the modes) for every
+kind of value and change.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from epos.cia301.nmt import NmtState
 from epos.cia301.sdo_abort import SdoAbortError
 from epos.frames import CanFrame
 from epos.objdict import ObjectStore, decode_value, encode_value
+
+from ..cia402.test_controlword_repeats import CONTROLWORDS, Checked, state_of
 
 TICK_US = 100
 SYNC_ID = 0x080
@@ -380,3 +383,98 @@ def test_checked_writer_does_what_write_checked_does(
         assert checked.revision == fast.revision
     assert calls_checked == calls_fast
 
+
+# -- the controlword reaches the modes as before ---------------------------------------------------------------
+
+
+def _every_write_to_the_modes(self: EposDrive, _sub: int, value: int | bytes) -> None:
+    """``EposDrive._on_controlword`` without its short cuts: the state machine's checked write, then the modes."""
+    sm = self.state_machine
+    sm.write_controlword(Checked(int(value)))
+    self._controlword_written(int(value), sm)
+
+
+def _observed(drive: EposDrive) -> tuple[Any, ...]:
+    sm = drive.state_machine
+    store = drive.store
+    return (
+        sm.state, sm.transition_log, sm.controlword, sm.next_deadline_us(), store.get(0x6041), store.get(0x6064),
+        store.snapshot(range(0x10000)), state_of(drive.profile_position), state_of(drive.homing),
+        state_of(drive.interpolated_position),
+    )  # fmt: skip
+
+
+# A host's writes in the modes (bit 4 up and down, halt, bits 5 and 6), now and then another command.
+HOST_CONTROLWORDS = (0x000F, 0x001F, 0x000F, 0x001F, 0x003F, 0x005F, 0x010F, 0x011F, *CONTROLWORDS)
+drive_operations = st.lists(
+    st.one_of(
+        st.tuples(st.sampled_from(("sdo", "rpdo")), st.sampled_from(HOST_CONTROLWORDS) | st.none()),  # None: again
+        st.tuples(st.just("mode"), st.sampled_from((1, 3, 6, 7, -3))),
+        st.tuples(st.just("target"), st.integers(-5000, 5000)),
+        st.tuples(st.just("ticks"), st.integers(1, 25)),
+        st.tuples(st.just("nmt"), st.sampled_from((0x01, 0x80, 0x81))),  # start, pre-operational, reset node
+    ),
+    max_size=40,
+)
+
+
+def _run_both(mode: int, ops: list[tuple[str, Any]]) -> list[EposDrive]:
+    """A drive and its reference (every write to the modes), enabled in ``mode``, then given ``ops`` in turn: the
+    same frames and the same state after each."""
+    with pytest.MonkeyPatch.context() as patched:  # the listener the reference drive installs
+        patched.setattr(EposDrive, "_on_controlword", _every_write_to_the_modes)
+        reference, _ = _drive(rx_words=(0x60400010,))
+    drive, t = _drive(rx_words=(0x60400010,))
+    last = 0x000F
+    # Enabled in the mode first (the enable sequence takes 2 ms), then the host's writes.
+    enable = [("mode", mode), ("sdo", 0x0006), ("ticks", 1), ("sdo", 0x000F), ("ticks", 25)]
+    for kind, arg in enable + ops:
+        frames = []
+        for one in (reference, drive):
+            if kind in ("sdo", "rpdo"):
+                value = last if arg is None else arg
+                if kind == "sdo":
+                    one.store.sdo_write(0x6040, 0, value.to_bytes(2, "little"))
+                else:
+                    one.receive(CanFrame(0x201, value.to_bytes(2, "little"), timestamp_us=t))
+                    one.receive(CanFrame(SYNC_ID, b"", timestamp_us=t))
+                    frames.append(one.advance(t))
+            elif kind == "mode":
+                try:
+                    one.store.sdo_write(0x6060, 0, arg.to_bytes(1, "little", signed=True))
+                except SdoAbortError as exc:
+                    frames.append(exc.code)
+            elif kind == "target":
+                one.store.sdo_write(0x607A, 0, arg.to_bytes(4, "little", signed=True))
+            elif kind == "ticks":
+                frames.append([one.advance(t + n * TICK_US) for n in range(arg)])
+            else:
+                one.receive(CanFrame(0x000, bytes([arg, 1]), timestamp_us=t))
+                frames.append(one.advance(t))
+        if kind in ("sdo", "rpdo"):
+            last = value
+        t += (arg if kind == "ticks" else 1) * TICK_US
+        assert frames[: len(frames) // 2] == frames[len(frames) // 2 :]
+        assert _observed(reference) == _observed(drive)
+    return [reference, drive]
+
+
+@settings(max_examples=60, deadline=None)
+@given(mode=st.sampled_from((1, 6, 7, -3)), ops=drive_operations)
+def test_a_controlword_reaches_the_modes_as_every_write_did(mode: int, ops: list[tuple[str, Any]]) -> None:
+    _run_both(mode, ops)
+
+
+def test_set_points_and_homing_starts_are_edges_of_bit4_across_repeats_and_a_reset() -> None:
+    # Profile position: a set-point per rising edge of bit 4, none for the repeats that hold it; after NMT Reset
+    # Node (the modes keep the level of bit 4 they saw, the state machine's controlword is 0 again) the first write,
+    # 0x0000, is still a falling edge for the modes.
+    moves = [("target", 1000), ("rpdo", 0x001F), ("rpdo", None), ("ticks", 5), ("sdo", None), ("target", -1000),
+             ("rpdo", None), ("ticks", 5), ("rpdo", 0x000F), ("rpdo", None), ("rpdo", 0x001F), ("ticks", 30),
+             ("nmt", 0x81), ("ticks", 1), ("nmt", 0x01), ("sdo", 0x0000), ("sdo", 0x0006), ("ticks", 1),
+             ("sdo", 0x000F), ("ticks", 25), ("target", 250), ("rpdo", 0x001F), ("ticks", 30)]  # fmt: skip
+    for drive in _run_both(1, moves):
+        assert drive.profile_position.target == pytest.approx(250 * drive._rad_per_qc)
+    starts = [("rpdo", 0x001F), ("rpdo", None), ("ticks", 3), ("rpdo", 0x011F), ("rpdo", None), ("ticks", 3),
+              ("rpdo", 0x000F), ("rpdo", 0x001F), ("ticks", 3)]  # fmt: skip
+    _run_both(6, starts)
