@@ -5,12 +5,15 @@
 - the loop's scalar maps of the transmissions (``hil.host.controller._transmission_map``) against the
   transmissions' own methods;
 - ``PdoValues.write_values`` against one ``write`` per value;
-- the lockstep network's frames against ``CanFrame``'s constructor.
+- the frames ``epos.frames.new_frame`` fills slot by slot (the lockstep network's, restamped, sampled TPDOs)
+  against ``CanFrame``'s constructor.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import pickle
 import struct
 
 import numpy as np
@@ -201,5 +204,9 @@ def test_new_frame_is_the_constructors_frame(
     built = CanFrame(can_id, data, rtr, extended, dlc, t_us, error)
     assert type(made) is CanFrame and made == built and hash(made) == hash(built)
     assert all(getattr(made, f.name) == getattr(built, f.name) for f in dataclasses.fields(CanFrame))
+    assert not hasattr(made, "__dict__") and str(made) == str(built) and repr(made) == repr(built)
+    # Filled as another class of the same slots, then made a CanFrame: copies and pickles are CanFrames too.
+    for again in (copy.copy(made), copy.deepcopy(made), pickle.loads(pickle.dumps(made)), dataclasses.replace(made)):
+        assert type(again) is CanFrame and again == built
     with pytest.raises(dataclasses.FrozenInstanceError):
         made.can_id = 1  # type: ignore[misc]
