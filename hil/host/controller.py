@@ -470,44 +470,49 @@ class _DrivePdos:
     ) -> None:
         objects = (ODIndex.STATUSWORD, ODIndex.POSITION_ACTUAL_VALUE, ODIndex.VELOCITY_ACTUAL_VALUE,
                    ODIndex.CURRENT_ACTUAL_VALUE)  # fmt: skip
-        # Per TxPDO: its values and the objects the loop takes from it; then where each of the four lands.
-        self._reads: list[tuple[PdoValues, tuple[int, ...]]] = []
+        # Per TxPDO: the objects the loop takes from it, read by one PdoValues.reader; then where each of the four
+        # lands.
+        wanted_of: list[tuple[int, ...]] = []
         order: list[tuple[int, int] | None] = []
         for number in tx_numbers:
-            wanted = tuple(index for index, of in zip(objects, tx_of) if of == number)
-            self._reads.append((PdoValues(node.tpdo[number]), wanted))
+            wanted_of.append(tuple(index for index, of in zip(objects, tx_of) if of == number))
+        self._readers = [PdoValues(node.tpdo[number]).reader(*wanted) for number, wanted in zip(tx_numbers, wanted_of)]
         for index, of in zip(objects, tx_of):
             if of is None:
                 order.append(None)
             else:
                 which = list(tx_numbers).index(of)
-                order.append((which, self._reads[which][1].index(index)))
+                order.append((which, wanted_of[which].index(index)))
         self._order = order
         # read(): the TxPDOs' picked values concatenated (and a 0 for an object not mapped), then one pick.
-        starts = [sum(len(w) for _, w in self._reads[:i]) for i in range(len(self._reads))]
-        zero = sum(len(w) for _, w in self._reads)
+        starts = [sum(len(w) for w in wanted_of[:i]) for i in range(len(wanted_of))]
+        zero = sum(len(w) for w in wanted_of)
         positions = [zero if where is None else starts[where[0]] + where[1] for where in order]
         self._pick = operator.itemgetter(*positions)
         rx = {number: PdoValues(node.rpdo[number]) for number in rx_numbers}
-        self._control = rx[rx_control] if rx_control is not None else None
-        self._current = rx[rx_current]
+        # send(): the controlword and the set value as PdoValues.write_values writes them, through writers.
+        control = rx[rx_control] if rx_control is not None else None
+        current = rx[rx_current]
+        self._write_both = current.writer(_CONTROLWORD, _CURRENT_SET_VALUE) if control is current else None
+        self._write_control = control.writer(_CONTROLWORD) if control is not None and control is not current else None
+        self._write_current = current.writer(_CURRENT_SET_VALUE)
         self._rx_maps = [node.rpdo[number] for number in rx_numbers]
 
     def read(self) -> list[int]:
         """``[statusword, position_qc, velocity_rpm, current_ma]`` of the last TxPDOs received."""
         picked: tuple[int, ...] = ()
-        for values, wanted in self._reads:
-            picked += values.read(*wanted)  # type: ignore[assignment]
+        for read in self._readers:
+            picked += read()  # type: ignore[assignment]
         return list(self._pick(picked + (0,)))
 
     def send(self, current_ma: int) -> None:
         """Controlword 0x000F and ``current_ma`` into the RxPDOs, then transmit them."""
-        if self._control is self._current:  # one RxPDO holds both (the standard layouts)
-            self._current.write_values(((_CONTROLWORD, CONTROLWORD_ENABLE), (_CURRENT_SET_VALUE, current_ma)))
+        if self._write_both is not None:  # one RxPDO holds both (the standard layouts)
+            self._write_both((CONTROLWORD_ENABLE, current_ma))
         else:
-            if self._control is not None:
-                self._control.write(_CONTROLWORD, CONTROLWORD_ENABLE)
-            self._current.write(_CURRENT_SET_VALUE, current_ma)
+            if self._write_control is not None:
+                self._write_control((CONTROLWORD_ENABLE,))
+            self._write_current((current_ma,))
         for pdo_map in self._rx_maps:
             pdo_map.transmit()
 

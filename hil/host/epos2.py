@@ -36,6 +36,7 @@ import operator
 import os
 import re
 import struct
+import sys
 import time
 import tomllib
 from collections.abc import Callable, Iterable, Sequence
@@ -1187,6 +1188,12 @@ def apply_pdo_layout(
 # -- PDO values ----------------------------------------------------------------------------------------
 
 
+# PdoValues.writer's packing step: put(data, values) -> whether it packed them (PdoValues._putter).
+_Put = Callable[[bytearray, Sequence[int | float]], bool]
+#: The largest finite REAL32 (the struct refuses larger floats with OverflowError).
+_FLOAT32_MAX: Final = struct.unpack("<f", b"\xff\xff\x7f\x7f")[0]
+
+
 class PdoValues:
     """The values one canopen ``PdoMap`` maps, read from its data in one go or written into it in place.
 
@@ -1307,6 +1314,38 @@ class PdoValues:
             return pick(values)
         return tuple(var.raw for var in pick(self._variables))  # type: ignore[attr-defined]
 
+    def reader(self, *indices: int) -> Callable[[], tuple[int | float, ...]]:
+        """A function of no arguments that returns ``read(*indices)`` at the time of the call.
+
+        For a caller that reads the same objects every cycle: where :meth:`read` looks ``indices`` up at each call,
+        this function does it once per mapping of the map (the map is checked for a change at each call, as there).
+        It raises, when called, what :meth:`read` raises.
+        """
+        if not indices:
+            return self.read
+        bound: tuple[canopen.pdo.PdoVariable, ...] | None = None  # the variables `pick` was made for
+        pick: Callable[[Sequence[Any]], tuple[Any, ...]] = self._picker  # replaced before the first use
+
+        def read() -> tuple[int | float, ...]:
+            nonlocal bound, pick
+            pdo_map = self.pdo_map
+            if pdo_map.map is not self._source or len(self._source) != self._count:  # _current(), inline
+                self._bind()
+            if self._variables is not bound:
+                pick = self._pickers.get(indices) or self._picker(indices)
+                bound = self._variables
+            frame = self._frame
+            if frame is not None:
+                try:
+                    values = frame.unpack_from(pdo_map.data)
+                except (struct.error, TypeError):
+                    pass  # a short frame: .raw raises canopen's error for it
+                else:
+                    return pick(values)
+            return tuple(var.raw for var in pick(self._variables))
+
+        return read
+
     def _picker(self, indices: tuple[int, ...]) -> Callable[[Sequence[Any]], tuple[Any, ...]]:
         try:
             positions = [self._slots[index] for index in indices]
@@ -1360,6 +1399,110 @@ class PdoValues:
         finally:
             if packed:
                 pdo_map.update()
+
+    def writer(self, *indices: int) -> Callable[[Sequence[int | float]], None]:
+        """A function ``write(values)`` that does ``write_values(zip(indices, values))``.
+
+        For a caller that writes the same objects every cycle (a cyclic host's controlword and set value): when
+        their fields follow one another in the frame, in this order, on the struct path, values that pass
+        :meth:`write`'s checks and fit their types are packed into the map's data with one call, then
+        ``pdo_map.update()``. Otherwise (another layout, another count of values, a value that fails a check, a
+        frame with no room for them) nothing is written here and :meth:`write_values` writes them all: canopen's
+        encoding and errors. The layout is looked up once per mapping of the map (checked for a change at each
+        call, as there).
+        """
+        bound: tuple[canopen.pdo.PdoVariable, ...] | None = None  # the variables `put` was made for
+        put: _Put | None = None
+
+        def write(values: Sequence[int | float]) -> None:
+            nonlocal bound, put
+            pdo_map = self.pdo_map
+            if pdo_map.map is not self._source or len(self._source) != self._count:  # _current(), inline
+                self._bind()
+            if self._variables is not bound:
+                put = self._putter(indices)
+                bound = self._variables
+            if put is not None and len(values) == len(indices):
+                # The values fit their fields, so the struct refuses only before it writes: a buffer that is not
+                # writable, or too short.
+                try:
+                    done = put(pdo_map.data, values)
+                except (struct.error, TypeError):
+                    done = False
+                if done:
+                    pdo_map.update()
+                    return
+            self.write_values(tuple(zip(indices, values)))
+
+        return write
+
+    def _putter(self, indices: tuple[int, ...]) -> _Put | None:
+        """``put(data, values)``: the values of ``indices`` packed into ``data`` with one struct call, True, if each
+        passes :meth:`_pack`'s check narrowed to what its field's type holds (ints compared with ints); False, and
+        nothing written, otherwise. ``None`` unless every object takes the struct path and their fields follow one
+        another. One and two values (a set value; a controlword and a set value) are checked without a loop."""
+        codes: list[str] = []
+        checks: list[tuple[float, float, bool]] = []
+        start: int | None = None
+        end: int | None = None
+        for index in indices:
+            writer = self._writers.get(index)
+            if writer is None:
+                return None  # not mapped (write_values raises) or not on the struct path
+            packer, offset, low, high, real = writer
+            if end is None:
+                start = offset
+            elif offset != end:
+                return None
+            end = offset + packer.size
+            code = packer.format[-1]
+            if code in "fd":
+                largest = _FLOAT32_MAX if code == "f" else sys.float_info.max
+                type_low, type_high = -largest, largest
+            elif code.islower():  # a signed integer
+                type_low, type_high = -(1 << (8 * packer.size - 1)), (1 << (8 * packer.size - 1)) - 1
+            else:
+                type_low, type_high = 0, (1 << (8 * packer.size)) - 1
+            codes.append(packer.format.lstrip("<"))
+            checks.append((max(low, type_low), min(high, type_high), real))
+        if start is None:
+            return None
+        pack_into = struct.Struct("<" + "".join(codes)).pack_into
+        at = start
+        if len(checks) == 1:
+            ((low0, high0, real0),) = checks
+
+            def put_one(data: bytearray, values: Sequence[int | float]) -> bool:
+                (x,) = values
+                if (type(x) is int or (real0 and type(x) is float)) and low0 <= x <= high0:
+                    pack_into(data, at, x)
+                    return True
+                return False
+
+            return put_one
+        if len(checks) == 2:
+            (low0, high0, real0), (low1, high1, real1) = checks
+
+            def put_two(data: bytearray, values: Sequence[int | float]) -> bool:
+                x, y = values
+                if (
+                    (type(x) is int or (real0 and type(x) is float)) and low0 <= x <= high0
+                    and (type(y) is int or (real1 and type(y) is float)) and low1 <= y <= high1
+                ):  # fmt: skip
+                    pack_into(data, at, x, y)
+                    return True
+                return False
+
+            return put_two
+
+        def put_many(data: bytearray, values: Sequence[int | float]) -> bool:
+            for value, (low, high, real) in zip(values, checks):
+                if not ((type(value) is int or (real and type(value) is float)) and low <= value <= high):
+                    return False
+            pack_into(data, at, *values)
+            return True
+
+        return put_many
 
     def _pack(self, index: int, value: int | float) -> bool:
         """Pack ``value`` into the map's data where the struct path applies; False: it must go through ``.raw``

@@ -4,7 +4,8 @@
   asking ``dynamics_terms`` and ``jacobian_dot`` one after the other;
 - the loop's scalar maps of the transmissions (``hil.host.controller._transmission_map``) against the
   transmissions' own methods;
-- ``PdoValues.write_values`` against one ``write`` per value;
+- ``PdoValues.write_values`` against one ``write`` per value, and the loop's own maps (``_DrivePdos``, through
+  ``PdoValues.reader`` / ``writer``) against ``.raw`` and what ``write_values`` / ``write`` sent;
 - the frames ``epos.frames.new_frame`` fills slot by slot (the lockstep network's, restamped, sampled TPDOs)
   against ``CanFrame``'s constructor.
 """
@@ -13,9 +14,12 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import pickle
 import struct
+from collections.abc import Callable
 
+import canopen
 import numpy as np
 import pytest
 from canopen.profiles.p402 import BaseNode402
@@ -28,7 +32,7 @@ from epos import MotorParameters
 from epos.frames import CanFrame
 from hil.cosim import CoupledPlant, seed003_coupling
 from hil.host import control_laws as cl
-from hil.host.controller import _transmission_map
+from hil.host.controller import CONTROLWORD_ENABLE, _DrivePdos, _transmission_map
 from hil.host.epos2 import PdoValues
 from epos.frames import new_frame
 from hil.host.trajectories import Reference
@@ -184,6 +188,93 @@ def test_write_values_names_a_missing_object() -> None:
     with pytest.raises(KeyError, match="0x2030 is not mapped"):
         values.write_values(((ODIndex.CONTROLWORD, 0x000F), (ODIndex.CURRENT_MODE_SETTING_VALUE, 1)))
     assert struct.unpack("<H", bytes(pdo_map.data)) == (0x000F,)
+
+
+# -- the loop's PDO maps (hil.host.controller._DrivePdos) against .raw ------------------------------------
+
+
+@functools.cache
+def _loop_node(which: int, twin: int) -> tuple[BaseNode402, list[tuple[int, bytes]]]:
+    """A node mapped as ``LOOP_LAYOUTS[which]`` on a network that keeps what is sent; one per layout and twin
+    (reading the EDS is most of an example's time)."""
+    rx, tx = LOOP_LAYOUTS[which][:2]
+    sent: list[tuple[int, bytes]] = []
+    node = BaseNode402(1, eds_path())
+    network = canopen.Network()
+    network.send_message = (  # type: ignore[method-assign]
+        lambda can_id, data, remote=False: sent.append((can_id, bytes(data)))
+    )
+    network.add_node(node)
+    for maps, layout in ((node.rpdo, rx), (node.tpdo, tx)):
+        for number, objects in layout.items():
+            maps[number].clear()
+            for index in objects:
+                maps[number].add_variable(index, 0)
+    return node, sent
+
+
+_SW, _PA = ODIndex.STATUSWORD, ODIndex.POSITION_ACTUAL_VALUE
+_VA, _CA = ODIndex.VELOCITY_ACTUAL_VALUE, ODIndex.CURRENT_ACTUAL_VALUE
+_CW, _CUR = ODIndex.CONTROLWORD, ODIndex.CURRENT_MODE_SETTING_VALUE
+# (RxPDOs, TxPDOs, where the loop finds the four actual values, the controlword's RxPDO, the set value's RxPDO)
+LOOP_LAYOUTS = [
+    ({1: (_CW, _CUR)}, {1: (_SW, _PA), 2: (_VA, _CA)}, (1, 1, 2, 2), 1, 1),  # CURRENT_MODE_SYNC
+    ({1: (_CW, _CUR)}, {1: (_SW, _PA)}, (1, 1, None, None), 1, 1),  # CURRENT_MODE_COMPACT's synchronous part
+    ({1: (_CW,), 2: (_CUR,)}, {1: (_PA,), 2: (_CA, _SW)}, (2, 1, None, 2), 1, 2),  # one object per RxPDO
+    ({1: (_CUR, _CW)}, {1: (_VA, _SW), 2: (_PA,)}, (1, 2, 1, None), 1, 1),  # the set value first
+    ({1: (_CUR,)}, {1: (_SW, _PA)}, (1, 1, None, None), None, 1),  # no controlword in the PDOs
+]
+
+
+def _sent_as_before(node: BaseNode402, rx: dict[int, tuple[int, ...]], rx_control: int | None, rx_current: int,
+                    current: int) -> Callable[[], None]:  # fmt: skip
+    """What the loop's send did through ``PdoValues.write_values`` / ``write`` (a value beyond its type reaches
+    ``.raw`` after the struct has cleared its field, where ``.raw`` alone would leave it)."""
+
+    def send() -> None:
+        if rx_control == rx_current:
+            PdoValues(node.rpdo[rx_current]).write_values(((_CW, CONTROLWORD_ENABLE), (_CUR, current)))
+        else:
+            if rx_control is not None:
+                PdoValues(node.rpdo[rx_control]).write(_CW, CONTROLWORD_ENABLE)
+            PdoValues(node.rpdo[rx_current]).write(_CUR, current)
+        for number in sorted(rx):
+            node.rpdo[number].transmit()
+
+    return send
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    which=st.integers(0, len(LOOP_LAYOUTS) - 1),
+    current=st.integers(-40_000, 40_000) | st.sampled_from([-32768, 32767]),
+    frames=st.lists(st.binary(min_size=6, max_size=8), min_size=2, max_size=2),
+)
+def test_the_loops_pdos_read_what_raw_reads_and_send_what_write_values_sent(
+    which: int, current: int, frames: list[bytes]
+) -> None:
+    rx, tx, tx_of, rx_control, rx_current = LOOP_LAYOUTS[which]
+    (by_raw, sent_raw), (by_loop, sent_loop) = _loop_node(which, 0), _loop_node(which, 1)
+    sent_raw.clear()
+    sent_loop.clear()
+    pdos = _DrivePdos(by_loop, sorted(tx), sorted(rx), tx_of, rx_control, rx_current)
+    for node in (by_raw, by_loop):
+        for number, data in zip(sorted(tx), frames):
+            node.tpdo[number].data = bytearray(data)  # as canopen's on_message stores a received frame
+        for number in rx:
+            node.rpdo[number].data[:] = b"\xa5" * len(node.rpdo[number].data)
+    objects = (_SW, _PA, _VA, _CA)
+    assert pdos.read() == [0 if of is None else by_raw.tpdo[of][index].raw for index, of in zip(objects, tx_of)]
+    outcomes = []
+    for send in (_sent_as_before(by_raw, rx, rx_control, rx_current, current), lambda: pdos.send(current)):
+        try:
+            send()
+            outcomes.append(None)
+        except Exception as exc:  # a set value the type cannot hold: canopen's error, the same for both
+            outcomes.append((type(exc), str(exc)))
+    assert outcomes[0] == outcomes[1]
+    assert sent_loop == sent_raw
+    assert [bytes(by_loop.rpdo[n].data) for n in sorted(rx)] == [bytes(by_raw.rpdo[n].data) for n in sorted(rx)]
 
 
 # -- the frames built slot by slot (epos.frames.new_frame: the lockstep network's, restamped, sampled TPDOs) ----

@@ -2,7 +2,8 @@
 the numpy conversion chain and the numpy reference evaluation of the laws give.
 
 - :class:`hil.host.epos2.PdoValues` reads and writes a PDO map's data as ``pdo_map[index].raw`` does, byte for
-  byte and exception for exception, on hypothesis-generated frames and values;
+  byte and exception for exception, on hypothesis-generated frames and values; its ``reader`` and ``writer``
+  (the objects looked up once per mapping) as its ``read`` and ``write_values`` do, across a change of the map;
 - the task-space laws' float path (``fast=True``, the default for a model without task-space dynamics of its
   own, such as ``hil.cosim.CoupledPlant``) gives the efforts of the numpy path (``fast=False``: the equations
   through :func:`hil.host.control_laws.task_space_terms`) to rounding, on hypothesis-generated states;
@@ -15,10 +16,12 @@ the numpy conversion chain and the numpy reference evaluation of the laws give.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import struct
 
 import numpy as np
 import pytest
+from canopen.objectdictionary import ODVariable, datatypes
 from canopen.profiles.p402 import BaseNode402
 from canopen.variable import Variable
 from hypothesis import given, settings
@@ -95,10 +98,14 @@ def test_pdo_values_read_what_raw_reads(layout, data: bytes) -> None:  # type: i
     except Exception as exc:  # a frame shorter than the map: the same error from both
         with pytest.raises(type(exc)):
             values.read(*indices)
+        with pytest.raises(type(exc)):
+            values.reader(*indices)()
         return
     assert values.read(*indices) == expected
     assert values.read() == expected  # every mapped value, in map order
     assert values.read(indices[-1]) == expected[-1:]
+    assert values.reader(*indices)() == expected and values.reader()() == expected
+    assert values.reader(indices[-1])() == expected[-1:]
 
 
 def test_pdo_values_of_the_loops_layouts_never_touch_raw(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -109,10 +116,14 @@ def test_pdo_values_of_the_loops_layouts_never_touch_raw(monkeypatch: pytest.Mon
     counter = _RawCounter(monkeypatch)
     node.tpdo[1].data = bytearray(struct.pack("<Hl", 0x0637, -123456))
     assert PdoValues(node.tpdo[1]).read(ODIndex.STATUSWORD, ODIndex.POSITION_ACTUAL_VALUE) == (0x0637, -123456)
+    assert PdoValues(node.tpdo[1]).reader(ODIndex.POSITION_ACTUAL_VALUE)() == (-123456,)
     rx = PdoValues(node.rpdo[1])
     rx.write(ODIndex.CONTROLWORD, 0x000F)
     rx.write(ODIndex.CURRENT_MODE_SETTING_VALUE, -2500)
     assert bytes(node.rpdo[1].data) == struct.pack("<Hh", 0x000F, -2500)
+    rx.writer(ODIndex.CONTROLWORD, ODIndex.CURRENT_MODE_SETTING_VALUE)((0x0006, 3000))
+    rx.writer(ODIndex.CURRENT_MODE_SETTING_VALUE)((-7,))
+    assert bytes(node.rpdo[1].data) == struct.pack("<Hh", 0x0006, -7)
     assert counter.count == 0
 
 
@@ -142,15 +153,99 @@ def test_pdo_values_follow_a_changed_map_and_name_a_missing_object() -> None:
     pdo_map = _node().tpdo[1]
     _mapped(pdo_map, TPDO1)
     values = PdoValues(pdo_map)
+    position = values.reader(ODIndex.POSITION_ACTUAL_VALUE)
+    velocity = values.reader(ODIndex.CURRENT_ACTUAL_VALUE, ODIndex.VELOCITY_ACTUAL_VALUE)
     pdo_map.data = bytearray(struct.pack("<Hl", 0x0237, 42))
-    assert values.read(ODIndex.POSITION_ACTUAL_VALUE) == (42,)
+    assert values.read(ODIndex.POSITION_ACTUAL_VALUE) == (42,) == position()
+    with pytest.raises(KeyError, match="0x6078 is not mapped"):
+        velocity()
     _mapped(pdo_map, TPDO2)  # remapped (canopen's clear + add_variable, as apply_pdo_layout does)
     pdo_map.data = bytearray(struct.pack("<lh", -30, 7))
     assert values.read(ODIndex.VELOCITY_ACTUAL_VALUE, ODIndex.CURRENT_ACTUAL_VALUE) == (-30, 7)
+    assert velocity() == (7, -30)
     with pytest.raises(KeyError, match="0x6064 is not mapped"):
         values.read(ODIndex.POSITION_ACTUAL_VALUE)
+    with pytest.raises(KeyError, match="0x6064 is not mapped"):
+        position()
     with pytest.raises(KeyError, match="0x2030 is not mapped"):
         values.write(ODIndex.CURRENT_MODE_SETTING_VALUE, 1)
+    with pytest.raises(KeyError, match="0x2030 is not mapped"):
+        values.writer(ODIndex.CURRENT_MODE_SETTING_VALUE)((1,))
+
+
+# Objects the EDS does not have, added to a node's dictionary: REAL32 and REAL64, and integers with limits.
+REAL32, REAL64, LIMITED_I8, LIMITED_U32 = 0x2100, 0x2101, 0x2102, 0x2103
+
+
+@functools.cache
+def _extended_node(node_id: int) -> BaseNode402:
+    """One node per ID for the whole module (reading the EDS is most of an example's time); tests remap its maps."""
+    node = _node(node_id)
+    for index, data_type, low, high in (
+        (REAL32, datatypes.REAL32, None, None), (REAL64, datatypes.REAL64, None, None),
+        (LIMITED_I8, datatypes.INTEGER8, -10, 10), (LIMITED_U32, datatypes.UNSIGNED32, None, 1000),
+    ):  # fmt: skip
+        var = ODVariable(f"extra 0x{index:04X}", index, 0)
+        var.data_type, var.access_type, var.min, var.max = data_type, "rw", low, high
+        node.object_dictionary.add_object(var)
+    return node
+
+
+WRITER_LAYOUTS = [
+    RPDO1,
+    ((ODIndex.CURRENT_MODE_SETTING_VALUE, None), (ODIndex.CONTROLWORD, 8)),  # a field PdoValues leaves to .raw
+    ((ODIndex.CURRENT_MODE_SETTING_VALUE, None), (REAL32, None), (ODIndex.CONTROLWORD, None)),
+    ((REAL64, None),),
+    ((LIMITED_I8, None), (REAL32, None), (ODIndex.CURRENT_MODE_SETTING_VALUE, None)),
+    ((LIMITED_U32, None), (ODIndex.CONTROLWORD, None), (LIMITED_I8, None)),
+]
+# Within and beyond each type and each object's limits (REAL32's largest float and the next), and other types.
+writer_values = st.one_of(
+    st.integers(-70_000, 70_000), st.integers(-(2**70), 2**70), st.floats(allow_nan=True), st.booleans(),
+    st.sampled_from([3.4028234663852886e38, 3.4028235677973366e38, 2**128, -1e300, 1000, 1001, -10, -11, 255]),
+)
+
+
+def _written(mapped: list[int], data: st.DataObject) -> tuple[int, ...]:
+    """Objects to write: most often a run of the map's (what a writer packs at once), else any of them."""
+    if data.draw(st.integers(0, 3)):
+        first = data.draw(st.integers(0, len(mapped) - 1))
+        return tuple(mapped[first : data.draw(st.integers(first + 1, len(mapped)))])
+    return tuple(data.draw(st.lists(st.sampled_from(mapped), min_size=1, max_size=len(mapped) + 1)))
+
+
+@settings(max_examples=400, deadline=None)
+@given(layout=st.sampled_from(WRITER_LAYOUTS), data=st.data())
+def test_pdo_values_writer_writes_what_write_values_writes(layout, data: st.DataObject) -> None:  # type: ignore[no-untyped-def]
+    # Twin maps, one written by write_values and one by a writer: the same bytes, or the same error.
+    by_values, by_writer = _extended_node(1).rpdo[1], _extended_node(2).rpdo[1]
+    for pdo_map in (by_values, by_writer):
+        _mapped(pdo_map, layout)
+        pdo_map.data[:] = b"\xa5" * len(pdo_map.data)  # earlier contents must survive where nothing is written
+    indices = _written([index for index, _ in layout], data)
+    count = data.draw(st.sampled_from([len(indices)] * 4 + [len(indices) - 1, len(indices) + 1]))
+    values = tuple(data.draw(st.lists(writer_values, min_size=count, max_size=count)))
+    outcomes = []
+    writer = PdoValues(by_writer).writer(*indices)
+    for action in (lambda: PdoValues(by_values).write_values(tuple(zip(indices, values))), lambda: writer(values)):
+        try:
+            action()
+            outcomes.append(None)
+        except Exception as exc:
+            outcomes.append((type(exc), str(exc)))
+    assert outcomes[0] == outcomes[1]
+    assert bytes(by_writer.data) == bytes(by_values.data)
+
+
+def test_pdo_values_writer_follows_a_changed_map() -> None:
+    pdo_map = _node().rpdo[1]
+    _mapped(pdo_map, RPDO1)
+    write = PdoValues(pdo_map).writer(ODIndex.CONTROLWORD, ODIndex.CURRENT_MODE_SETTING_VALUE)
+    write((0x000F, -300))
+    assert bytes(pdo_map.data) == struct.pack("<Hh", 0x000F, -300)
+    _mapped(pdo_map, ((ODIndex.CURRENT_MODE_SETTING_VALUE, None), (ODIndex.CONTROLWORD, None)))
+    write((0x0006, 12))
+    assert bytes(pdo_map.data) == struct.pack("<hH", 12, 0x0006)
 
 
 # -- the task-space laws: float path against the numpy reference --------------------------------------------
