@@ -466,7 +466,8 @@ class EposDrive:
 
     @staticmethod
     def _to_int16_ma(current_a: float) -> int:
-        return max(-32768, min(32767, a_to_ma(current_a)))
+        ma = a_to_ma(current_a)
+        return -32768 if ma < -32768 else 32767 if ma > 32767 else ma  # max/min cost ten times as much
 
     def _validate_mode(self, _sub: int, value: int | bytes) -> None:
         try:
@@ -628,7 +629,7 @@ class EposDrive:
             extra |= _SW_TARGET_REACHED
         if self.position_referenced:
             extra |= _SW_POSITION_REFERENCED
-        return sm.statusword(remote=self.nmt.state is _NMT_OPERATIONAL, extra=int(extra))
+        return sm.statusword(remote=self.nmt.state is _NMT_OPERATIONAL, extra=extra)
 
     def _position_demand_qc(self) -> int:
         """0x6062: the demand of the position regulator (the actual position outside the position modes)."""
@@ -644,9 +645,18 @@ class EposDrive:
 
     def _on_controlword(self, _sub: int, value: int | bytes) -> None:
         """0x6040 written: the state machine latches it, then the modes see it (one listener, in this order)."""
+        controlword = int(value)
         sm = self.state_machine
-        sm.write_controlword(int(value))
-        self._controlword_written(int(value), sm)
+        sm.write_controlword(controlword)
+        # The modes latch the edges of bit 4 between writes (profile position takes bits 5 and 6 with its edge): a
+        # write that leaves bit 4 as each of them saw it last changes nothing in them (a cyclic host's every write).
+        bit4 = bool(controlword & 0x0010)
+        if (
+            self.profile_position.controlword_bit4 is not bit4
+            or self.homing.controlword_bit4 is not bit4
+            or self.interpolated_position.controlword_bit4 is not bit4
+        ):
+            self._controlword_written(controlword, sm)
 
     def _controlword_written(self, value: int, sm: DeviceStateMachine) -> None:
         accept = sm.operation_enabled and int(self.store.stored(_OD_MODES_OF_OPERATION)) == _MODE_PROFILE_POSITION
@@ -656,7 +666,8 @@ class EposDrive:
 
     def position_actual_qc(self) -> int:
         """0x6064: encoder count since the last reset, wrapped to INT32."""
-        return _int32(self.encoder.count(self.motor.angle_rad) - self._position_offset_qc)
+        value = (self.encoder.count(self.motor.angle_rad) - self._position_offset_qc) & _INT32_MASK
+        return value - (1 << 32) if value & 0x80000000 else value  # _int32, inline: a TPDO samples it at every SYNC
 
     # -- the supply ---------------------------------------------------------------------------
 
