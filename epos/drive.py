@@ -409,7 +409,7 @@ class EposDrive:
         self._control_ids = frozenset(
             {NMT_COB_ID, self._sdo_rx_id, *range(NMT_ERROR_CONTROL_BASE + 1, NMT_ERROR_CONTROL_BASE + 128)}
         )
-        # `_wanted_ids`: the store revision and PDO identifiers it was found for, and the set.
+        # `_wanted_ids`: the SYNC identifier and PDO identifiers it was found for, and the set.
         self._wanted: tuple[int, frozenset[int], frozenset[int]] = (-1, frozenset(), frozenset())
         # Stored values the 10 kHz tick uses, cached per store revision (`_refresh_tick_parameters`).
         self._tick_revision = -1
@@ -1189,7 +1189,7 @@ class EposDrive:
             due = inbound.copy()
             inbound.clear()
         # Most frames are other nodes' PDOs, which `_dispatch` only counts as ignored: those are counted here, from
-        # the identifiers it would look at (kept for the store revision and the PDO configuration they come from).
+        # the identifiers it would look at (kept for the SYNC identifier and the PDO configuration they come from).
         # A frame it handles may change either, so that the set is looked at again after each.
         dispatch = self._dispatch
         store = self.store
@@ -1204,17 +1204,16 @@ class EposDrive:
 
     def _wanted_ids(self) -> frozenset[int]:
         """The identifiers `_dispatch` does more with than count the frame as ignored (the NMT state aside)."""
-        revision = self.store.revision
         can_ids = self.pdo.can_ids
-        cached = self._wanted
-        if cached[0] == revision and cached[1] is can_ids:
-            return cached[2]
-        if self._tick_revision == revision:
+        if self._tick_revision == self.store.revision:
             sync_id = self._sync_can_id
         else:
             sync_id = int(self.store.stored(_OD_COB_ID_SYNC)) & 0x7FF
+        cached = self._wanted
+        if cached[0] == sync_id and cached[1] is can_ids:
+            return cached[2]
         wanted = self._control_ids | can_ids | {sync_id}
-        self._wanted = (revision, can_ids, wanted)
+        self._wanted = (sync_id, can_ids, wanted)
         return wanted
 
     def _tick_to_port(self, now_us: int, out: list[CanFrame]) -> None:
