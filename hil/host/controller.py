@@ -483,7 +483,6 @@ class _DrivePdos:
             else:
                 which = list(tx_numbers).index(of)
                 order.append((which, wanted_of[which].index(index)))
-        self._order = order
         # read(): the TxPDOs' picked values concatenated (and a 0 for an object not mapped), then one pick.
         starts = [sum(len(w) for w in wanted_of[:i]) for i in range(len(wanted_of))]
         zero = sum(len(w) for w in wanted_of)
