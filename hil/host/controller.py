@@ -839,7 +839,7 @@ class CyclicController:
             clipped=np.array(clipped, dtype=bool), missing_pdos=missing, overrun=overrun,
         )  # fmt: skip
 
-    def _cycle(self) -> tuple[Any, ...]:
+    def _cycle(self, ahead: bool = False) -> tuple[Any, ...]:
         """One cycle: the fields of :class:`CycleSample` in its order, as Python numbers and lists (the joint state,
         the law's output and its efforts as arrays); :meth:`step` and :meth:`run` make the arrays.
 
@@ -927,8 +927,13 @@ class CyclicController:
             current_a.append(i)
             clipped.append(abs(ma) > limit)
             setpoint.append(-limit if ma < -limit else limit if ma > limit else ma)
-        # 5. RxPDOs: applied at the next SYNC; queued together, as a CAN controller takes them.
-        with self._batch():
+        # 5. RxPDOs: applied at the next SYNC; queued together, as a CAN controller takes them. Lockstep, when the
+        # next cycle follows at once (run), the simulation runs on to its start in the same run (one stretch of
+        # quiet ticks): the same ticks as running there at the next cycle's start.
+        next_us = None
+        if ahead and isinstance(self._pacer, _Lockstep) and self._pacer.start_us is not None:
+            next_us = self._pacer.start_us + (k + 1) * self.period_us
+        with self._batch(next_us):
             for drive, ma in zip(self._pdos, setpoint):
                 drive.send(ma)
         self.cycle = k + 1
@@ -1018,7 +1023,10 @@ class CyclicController:
         cycles : int, optional
             Number of cycles.
         progress : callable, optional
-            Called as ``progress(done, total)`` after each cycle.
+            Called as ``progress(done, total)`` after each cycle. In lockstep without it, a cycle's wait for the next
+            (:meth:`step`'s last step) runs in the same call as its RxPDOs (``LockstepNetwork.deferred(until_us)``):
+            the same ticks and records; with it, each cycle stops after its RxPDOs as :meth:`step` does, so that
+            the callback sees the simulation there.
 
         Returns
         -------
@@ -1036,9 +1044,14 @@ class CyclicController:
         n_reference = int(np.asarray(self.trajectory(0.0).position).shape[0])
         rows = _Rows(total, self.n_joints, n_reference)
         self.record = ControllerRecord.empty(0, self.n_joints, n_reference)
+        # Lockstep without a progress call (which may look at the simulation between cycles): each cycle but the
+        # last runs on to the next one's start when it has sent its set-points (_cycle, step 5). A period that is
+        # not a whole number of the simulation's ticks fails at the next cycle's wait, as it always has.
+        tick_us = getattr(getattr(self.network, "scheduler", None), "tick_us", None)
+        ahead = progress is None and isinstance(tick_us, int) and tick_us > 0 and self.period_us % tick_us == 0
         for row in range(total):
             try:
-                rows.append(self._cycle())
+                rows.append(self._cycle(ahead and row + 1 < total))
             except BaseException:  # Ctrl-C included: the drives must not keep the last set value
                 self.record = rows.record()
                 self._safe_stop()
@@ -1053,8 +1066,10 @@ class CyclicController:
         self.record = rows.record()
         return self.record
 
-    def _batch(self) -> Any:
-        return self._deferred() if self._deferred is not None else contextlib.nullcontext()
+    def _batch(self, until_us: int | None = None) -> Any:
+        if self._deferred is None:
+            return contextlib.nullcontext()
+        return self._deferred() if until_us is None else self._deferred(until_us)
 
     def _safe_stop(self) -> None:
         """Best effort after a failed cycle: 0 mA to every drive, applied by one SYNC."""

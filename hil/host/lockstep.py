@@ -36,7 +36,7 @@ import canopen
 
 from epos.frames import CanFrame, new_frame
 
-from ..scheduler import Scheduler
+from ..scheduler import Scheduler, check_whole_ticks
 
 __all__ = ["DEFAULT_SETTLE_LIMIT_US", "LockstepNetwork", "LockstepSettleError"]
 
@@ -102,6 +102,7 @@ class LockstepNetwork(canopen.Network):
         self.taps: list[Callable[[CanFrame], None]] = []
         self._timed = scheduler.medium is not None
         self._deferred: list[CanFrame] | None = None
+        self._deferred_until_us: int | None = None
         self._deferral = _Deferral(self)
         scheduler.sink = self._deliver
         if self._timed:
@@ -134,7 +135,7 @@ class LockstepNetwork(canopen.Network):
         scheduler.inject(frame)
         self._settle(frame)
 
-    def deferred(self) -> contextlib.AbstractContextManager[None]:
+    def deferred(self, until_us: int | None = None) -> contextlib.AbstractContextManager[None]:
         """Queue the frames sent in the block at the current instant, then run once for all of them.
 
         A host that writes several RxPDOs in a row hands them to its CAN controller together; sent one by one
@@ -142,7 +143,20 @@ class LockstepNetwork(canopen.Network):
         (at ``now_us``, in order); on leaving it the simulation runs as after one send of the last frame: until
         the bus has settled (timed medium) and at least ``response_time_us``. Nested blocks run once, at the
         end of the outer one; a block left by an exception leaves its frames queued without running.
+
+        Parameters
+        ----------
+        until_us : int, optional
+            A host that has nothing to do before then (a cyclic loop's next period): on leaving, the simulation
+            runs on to this time too, in the same run (with the ideal medium one call, so that the quiet ticks
+            after the frames and those before ``until_us`` run as one stretch). The same ticks and frames as
+            leaving the block and then calling :meth:`run_until`. The outer block's value counts; a whole number
+            of ticks.
         """
+        if self._deferred is None:  # an outer block: its value counts
+            self._deferred_until_us = (
+                None if until_us is None else check_whole_ticks("until_us", until_us, self.scheduler.tick_us)
+            )
         return self._deferral
 
     def _begin_deferral(self) -> bool:
@@ -153,12 +167,19 @@ class LockstepNetwork(canopen.Network):
 
     def _end_deferral(self, run: bool) -> None:
         frames, self._deferred = self._deferred, None
+        until_us, self._deferred_until_us = self._deferred_until_us, None
         if not run or not frames:
+            if run and until_us is not None and until_us > self.scheduler.now_us:
+                self.scheduler.run_until(until_us)
             return
+        scheduler = self.scheduler
         if self._timed:
             self._settle(frames[-1])
+            if until_us is not None and until_us > scheduler.now_us:
+                scheduler.run_until(until_us)
         else:
-            self.scheduler.run_for(self.response_time_us)
+            target = scheduler.now_us + self.response_time_us
+            scheduler.run_until(target if until_us is None or until_us < target else until_us)
 
     def _settle(self, frame: CanFrame) -> None:
         scheduler = self.scheduler

@@ -493,3 +493,81 @@ def test_a_set_point_hands_out_one_read_only_reference() -> None:
         with pytest.raises(ValueError):
             array[0] = 1.0
     assert dataclasses.replace(point, position=(0.0, 0.0, 0.6))(0.0).position.tolist() == [0.0, 0.0, 0.6]
+
+
+def test_deferred_until_runs_on_to_that_time_in_one_run() -> None:
+    def run(until: bool) -> tuple[list[tuple[int, bytes, int]], int, list[int]]:
+        network = LockstepNetwork(Scheduler([EposDrive(1), EposDrive(2)]))
+        calls: list[int] = []
+        inner = network.scheduler.run_until
+
+        def counted(t_us: int) -> None:
+            calls.append(t_us)
+            inner(t_us)
+
+        network.scheduler.run_until = counted  # type: ignore[method-assign]
+        network.run_for(1000)
+        calls.clear()
+        target = network.now_us + 700
+        with network.deferred(target if until else None):
+            network.send_message(0x000, b"\x01\x00")  # NMT start all: the drives go Operational
+            network.send_message(0x080, b"")  # and take this SYNC
+        if not until:
+            network.run_until(target)
+        assert network.now_us == target
+        frames = [(f.can_id, bytes(f.data), f.timestamp_us) for f in network.received]
+        states = [d.nmt.state for d in network.scheduler.drives]
+        network.disconnect()
+        return frames, len(calls), states  # type: ignore[return-value]
+
+    ahead, plain = run(True), run(False)
+    assert ahead[0] == plain[0] and ahead[2] == plain[2]  # the same frames at the same times, the same drives
+    assert (ahead[1], plain[1]) == (1, 2)  # one run of the scheduler instead of two
+
+
+def test_deferred_until_is_checked_and_the_outer_blocks_value_counts() -> None:
+    network = LockstepNetwork(Scheduler([EposDrive(1)]))
+    with pytest.raises(ValueError, match="until_us"):
+        network.deferred(150)
+    start = network.now_us
+    with network.deferred(start + 500):
+        network.send_message(0x080, b"")
+        with network.deferred(start + 900):  # inner: ignored
+            network.send_message(0x080, b"")
+    assert network.now_us == start + 500
+    with network.deferred(start + 500):  # already past: the response time only
+        network.send_message(0x080, b"")
+    assert network.now_us == start + 500 + network.response_time_us
+    with network.deferred():  # no value: the earlier one is not kept
+        network.send_message(0x080, b"")
+    assert network.now_us == start + 500 + 2 * network.response_time_us
+
+
+def test_run_goes_on_to_the_next_cycle_in_one_run_and_records_what_step_records() -> None:
+    # run() hands each cycle but the last the next one's start (LockstepNetwork.deferred(until_us)); a loop of
+    # step() does not. Every record field and the co-simulation's history must be the same to the bit.
+    ran, ran_cosim = _platform_run()
+    stepped, stepped_cosim = _platform_run()
+    calls: list[int] = []
+    inner = ran.network.scheduler.run_until
+
+    def counted(t_us: int) -> None:
+        calls.append(t_us)
+        inner(t_us)
+
+    ran.network.scheduler.run_until = counted  # type: ignore[method-assign]
+    record = ran.run(cycles=40)
+    stepped.start()
+    samples = [stepped.step() for _ in range(40)]
+    for name in ("statusword", "position_qc", "velocity_rpm", "current_actual_ma", "current_setpoint_ma", "q", "qd",
+                 "law_output", "motor_torque_nm", "current_demand_a"):  # fmt: skip
+        expected = np.array([getattr(s, name) for s in samples])
+        assert np.asarray(getattr(record, name)).tobytes() == expected.tobytes(), name
+    a, b = ran_cosim.history(), stepped_cosim.history()
+    assert a.q.tobytes() == b.q.tobytes() and a.motor_torque_nm.tobytes() == b.motor_torque_nm.tobytes()
+    assert ran.network.now_us == stepped.network.now_us  # the last cycle stops where step() stops
+    # Per cycle: the SYNC's run, then one run on to the next cycle's start (the last cycle: the response time only).
+    # A loop of step() runs three times a cycle but the first: the SYNC, the response time, the wait.
+    assert len(calls) == 2 * 40
+    ran.network.disconnect()
+    stepped.network.disconnect()
