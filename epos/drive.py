@@ -863,8 +863,7 @@ class EposDrive:
             never past the next whole millisecond (which may be the last of them).
         """
         free = len(row) == FREE_QUIET_FIELDS
-        # The cheap checks first, the most frequent refusals among them (a whole millisecond, which runs the 1 kHz
-        # tasks; not the drive's next tick).
+        # The cheap checks first (not the drive's next tick, the other kind of shaft, a tick paused at the port).
         if (
             now_us != self._next_tick_us
             or free is self._external_shaft
@@ -1192,7 +1191,6 @@ class EposDrive:
         # the identifiers it would look at (kept for the SYNC identifier and the PDO configuration they come from).
         # A frame it handles may change either, so that the set is looked at again after each.
         dispatch = self._dispatch
-        store = self.store
         nmt = self.nmt
         wanted = self._wanted_ids()
         for frame in due:
