@@ -375,18 +375,30 @@ class Scheduler:
         # (b) advance in node-ID order; (c) send in the order produced.
         produced = self._advance_drives(t_us)
         if produced:
-            sink = self.sink
-            monitor = self.monitor
-            for _, frame in produced:
-                self._frames_out += 1
-                self._queued += 1
-                if monitor is not None:
-                    monitor(frame)
-                if sink is not None:
-                    sink(frame)
-            self._echo = produced
+            self._send(produced)
         self._ticks += 1
         self._now_us = t_us + self.tick_us
+
+    def _send(self, produced: list[tuple[int, CanFrame]]) -> None:
+        """Step (c) with the ideal medium: the drives' frames of this tick to the monitor and the sink, in order;
+        the other drives get them at the next tick."""
+        sink = self.sink
+        monitor = self.monitor
+        for _, frame in produced:
+            self._frames_out += 1
+            self._queued += 1
+            if monitor is not None:
+                monitor(frame)
+            if sink is not None:
+                sink(frame)
+        self._echo = produced
+
+    def _enqueue(self, medium: Medium, produced: list[tuple[int, CanFrame]], t_us: int) -> None:
+        """Step (c) with a timed medium: the drives' frames of the tick at ``t_us`` onto the medium, in order."""
+        drives = self.drives
+        for index, frame in produced:
+            self._frames_out += 1
+            medium.enqueue(frame, drives[index].node_id, t_us)
 
     def _advance_drives(self, t_us: int) -> list[tuple[int, CanFrame]]:
         produced: list[tuple[int, CanFrame]] = []
@@ -422,9 +434,7 @@ class Scheduler:
             elif self.sink is not None and HOST not in offline:
                 self.sink(frame)
         # (b) advance in node-ID order; (c) enqueue in the order produced.
-        for index, frame in self._advance_drives(t_us):
-            self._frames_out += 1
-            medium.enqueue(frame, drives[index].node_id, t_us)
+        self._enqueue(medium, self._advance_drives(t_us), t_us)
         self._ticks += 1
         self._now_us = t_us + self.tick_us
 
@@ -518,21 +528,9 @@ class Scheduler:
         produced = [(index_of[node_id], _stamped(frame, t_us)) for node_id, frame in sorted(made, key=_first)]
         medium = self.medium
         if medium is not None:
-            drives = self.drives
-            for index, frame in produced:
-                self._frames_out += 1
-                medium.enqueue(frame, drives[index].node_id, t_us)
-            return
-        sink = self.sink
-        monitor = self.monitor
-        for _, frame in produced:
-            self._frames_out += 1
-            self._queued += 1
-            if monitor is not None:
-                monitor(frame)
-            if sink is not None:
-                sink(frame)
-        self._echo = produced
+            self._enqueue(medium, produced, t_us)
+        else:
+            self._send(produced)
 
     def run_for(self, duration_us: int) -> None:
         """Run ``duration_us / tick_us`` ticks.

@@ -135,3 +135,18 @@ def digest_without_jit(module: str) -> str:
     enabled, digest = out.stdout.split()
     assert enabled == "0", "the subprocess ran with the JIT on"
     return digest
+
+
+def count_quiet_ticks(group: object) -> list[int]:
+    """Wrap ``group.run_quiet_ticks`` (a co-simulation or a free-shaft group) to count the ticks its stretches ran;
+    the count is the returned list's only item, updated as the group runs."""
+    counted = [0]
+    inner = group.run_quiet_ticks  # type: ignore[attr-defined]
+
+    def counting(now_us: int, max_ticks: int) -> int:
+        ran = inner(now_us, max_ticks)
+        counted[0] += ran
+        return int(ran)
+
+    group.run_quiet_ticks = counting  # type: ignore[attr-defined]
+    return counted

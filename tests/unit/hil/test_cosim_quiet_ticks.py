@@ -32,6 +32,8 @@ from hil.scheduler import Scheduler
 from plant._jit import JIT_ENABLED
 from plant.rehab_platform import make_plant
 
+from .cosim_doubles import count_quiet_ticks
+
 ROOT = Path(__file__).resolve().parents[3]
 KERNELS = (ck.drive_current_tick, getattr(ck.drive_current_tick, "py_func", ck.drive_current_tick))
 
@@ -246,7 +248,7 @@ def test_frames_made_by_a_frame_taken_in_go_out_first_in_the_ordinary_tick() -> 
 
 def _run(monkeypatch: pytest.MonkeyPatch, name: str, quiet: bool | str, seconds: float) -> tuple:
     build = scenario_run.build_machine
-    counted = {"ticks": 0}
+    counters: list[list[int]] = []
 
     def patched(*args, **kwargs):  # type: ignore[no-untyped-def]
         machine = build(*args, **kwargs)
@@ -256,14 +258,7 @@ def _run(monkeypatch: pytest.MonkeyPatch, name: str, quiet: bool | str, seconds:
             plan = cosim._make_quiet_plan()
             assert plan
             cosim._quiet_plan = (getattr(plan[0], "py_func", plan[0]), *plan[1:])
-        inner = cosim.run_quiet_ticks
-
-        def counting(now_us: int, max_ticks: int) -> int:
-            ran = inner(now_us, max_ticks)
-            counted["ticks"] += ran
-            return ran
-
-        cosim.run_quiet_ticks = counting  # type: ignore[method-assign]
+        counters.append(count_quiet_ticks(cosim))
         return machine
 
     monkeypatch.setattr(scenario_run, "build_machine", patched)
@@ -272,7 +267,7 @@ def _run(monkeypatch: pytest.MonkeyPatch, name: str, quiet: bool | str, seconds:
     result = scenario_run.run_lockstep(load_scenario(name, ["host.period_us=2000"]), duration_s=seconds)
     monkeypatch.setattr(scenario_run, "build_machine", build)
     assert result.error is None, result.error
-    return result, counted["ticks"]
+    return result, sum(counted[0] for counted in counters)
 
 
 @pytest.mark.parametrize("name", ["rehab3", "delta", "rehab3-impedance"])
@@ -326,15 +321,7 @@ def _retuned_run(quiet: bool) -> tuple[Any, list[tuple[Any, ...]], int, list[tup
     drives = [EposDrive(n) for n in (1, 2, 3)]
     cosim = CoSimulation(drives, seed003_coupling(), make_plant(), clamped=True)
     cosim.quiet_ticks = quiet  # True: also with the Python loop where numba is off (EPOS_HIL_NO_JIT)
-    counted = [0]
-    inner = cosim.run_quiet_ticks
-
-    def counting(now_us: int, max_ticks: int) -> int:
-        ran = inner(now_us, max_ticks)
-        counted[0] += ran
-        return ran
-
-    cosim.run_quiet_ticks = counting  # type: ignore[method-assign]
+    counted = count_quiet_ticks(cosim)
     writes: list[tuple[int, int]] = []
     write_constants = EposDrive._write_quiet_constants
 

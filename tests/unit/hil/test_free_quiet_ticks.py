@@ -35,6 +35,7 @@ from hil.scheduler import Scheduler
 from hil.serve import _RealtimeLoop
 from plant._jit import JIT_ENABLED
 
+from .cosim_doubles import count_quiet_ticks
 from .fakes import EchoDrive
 from .test_serve_pacing import FakeClock, ScriptedBus, _no_sleep
 
@@ -210,14 +211,7 @@ def _run_script(
     if group is not None:
         if loop is not None:
             group._loop = loop
-        inner = group.run_quiet_ticks
-
-        def counting(now_us: int, max_ticks: int) -> int:
-            ran = inner(now_us, max_ticks)
-            counted[0] += ran
-            return ran
-
-        group.run_quiet_ticks = counting  # type: ignore[method-assign]
+        counted = count_quiet_ticks(group)
     snapshots = []
     for t_us, frames in sorted((script or _script()).items()):
         scheduler.run_until(t_us)
@@ -568,14 +562,7 @@ def _serve(quiet: bool) -> tuple[list[tuple[int, bytes, float]], list[tuple[Any,
     counted = [0]
     group = scheduler._quiet_group
     if group is not None:
-        inner = group.run_quiet_ticks
-
-        def counting(now_us: int, max_ticks: int) -> int:
-            ran = inner(now_us, max_ticks)
-            counted[0] += ran
-            return ran
-
-        group.run_quiet_ticks = counting  # type: ignore[method-assign]
+        counted = count_quiet_ticks(group)
         assert group.wait_ready()  # the real-time loop does not wait for the kernel to load
     loop = _RealtimeLoop(bus, scheduler, Pacer(clock=clock, sleep=_no_sleep), 4)
     try:
