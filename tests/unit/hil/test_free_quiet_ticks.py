@@ -510,6 +510,38 @@ def test_run_quiet_runs_free_drives_in_a_quiet_stretch_and_stops_for_a_frame() -
     assert all(d._slow_sample == 4 for d in drives)  # the 1 kHz tasks ran at 0, 1, 2 and 3 ms
 
 
+def _sagging_supply_run(quiet: bool, medium: Any) -> tuple[list[CanFrame], list[int], list[tuple[Any, ...]], int]:
+    """Three free drives; node 2's supply drops below its undervoltage between two whole milliseconds. The frames
+    sent, the ticks run the ordinary way from then on, the drives' snapshots and the quiet ticks run."""
+    drives = [EposDrive(n) for n in (1, 2, 3)]
+    sent: list[CanFrame] = []
+    scheduler = Scheduler(drives, TICK_US, sink=sent.append, medium=medium, quiet_ticks=quiet)
+    counted = count_quiet_ticks(scheduler._quiet_group) if quiet else [0]
+    scheduler.run_until(5_300)
+    ordinary: list[int] = []
+    inner = scheduler._advance_and_send
+
+    def recording(t_us: int) -> None:
+        ordinary.append(t_us)
+        inner(t_us)
+
+    scheduler._advance_and_send = recording  # type: ignore[method-assign]
+    drives[1].set_supply_voltage(8.0)  # under DriveConfig's 10 V: EMCY 0x3220 at the next 1 kHz check
+    scheduler.run_until(8_000)
+    return sent, ordinary, [_snapshot(d) for d in drives], counted[0]
+
+
+@pytest.mark.parametrize("timed", [False, True], ids=["ideal", "simbus"])
+def test_frames_made_by_the_1_khz_tasks_that_end_a_stretch_go_out_at_that_tick(timed: bool) -> None:
+    plain = _sagging_supply_run(False, SimBus() if timed else None)
+    fast = _sagging_supply_run(True, SimBus() if timed else None)
+    emcy = [f for f in fast[0] if f.can_id == 0x082]
+    assert emcy and int.from_bytes(emcy[0].data[:2], "little") == 0x3220  # node 2's under-voltage
+    assert 6_000 not in fast[1] and fast[3] > 0  # the tick at 6 ms ended a stretch: its 1 kHz tasks made the EMCY
+    assert fast[0] == plain[0]  # every frame, with its time stamp
+    assert fast[2] == plain[2]
+
+
 def test_run_quiet_is_off_for_drives_it_does_not_know() -> None:
     stops = EposDrive(1, DriveConfig(switches=SwitchLayout(negative_stop_qc=-100, positive_stop_qc=100)))
     assert isinstance(Scheduler([stops], quiet_ticks=True)._quiet_group, FreeQuietGroup)  # stops are exact
