@@ -1158,11 +1158,7 @@ class EposDrive:
             return
         if state is _NMT_STOPPED:
             return
-        if self._tick_revision == self.store.revision:
-            sync_id = self._sync_can_id
-        else:
-            sync_id = int(self.store.stored(_OD_COB_ID_SYNC)) & 0x7FF
-        if can_id == sync_id and not frame.rtr:
+        if can_id == self._sync_id() and not frame.rtr:
             # CiA 301: a SYNC carries no data, or 1 byte with the SYNC counter.
             # EPOS2-UNCONFIRMED: a frame of 2..8 bytes on the SYNC COB-ID is not a SYNC and is ignored without
             # EMCY (the EPOS2 has no 0x1019 and its error table no 0x8240 "unexpected SYNC data length").
@@ -1200,13 +1196,16 @@ class EposDrive:
             elif nmt.state is not _NMT_STOPPED:  # stopped, `_dispatch` does not count them
                 self.frames_ignored += 1
 
+    def _sync_id(self) -> int:
+        """The SYNC COB-ID (0x1005's 11 bits): cached with the tick's stored values, read while they are stale."""
+        if self._tick_revision == self.store.revision:
+            return self._sync_can_id
+        return int(self.store.stored(_OD_COB_ID_SYNC)) & 0x7FF
+
     def _wanted_ids(self) -> frozenset[int]:
         """The identifiers `_dispatch` does more with than count the frame as ignored (the NMT state aside)."""
         can_ids = self.pdo.can_ids
-        if self._tick_revision == self.store.revision:
-            sync_id = self._sync_can_id
-        else:
-            sync_id = int(self.store.stored(_OD_COB_ID_SYNC)) & 0x7FF
+        sync_id = self._sync_id()
         cached = self._wanted
         if cached[0] == sync_id and cached[1] is can_ids:
             return cached[2]

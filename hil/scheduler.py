@@ -351,7 +351,7 @@ class Scheduler:
         if echo:
             self._echo = []
             for sender, frame in echo:
-                stamped = frame if frame.timestamp_us == t_us else restamped(frame, t_us)
+                stamped = _stamped(frame, t_us)
                 for index, receive in enumerate(receivers):
                     if index != sender:
                         receive(stamped)
@@ -361,7 +361,7 @@ class Scheduler:
             node_ids = self._node_ids
             while inbox:
                 frame, origin = inbox.popleft()
-                stamped = frame if frame.timestamp_us == t_us else restamped(frame, t_us)
+                stamped = _stamped(frame, t_us)
                 self._queued += 1
                 self._frames_in += 1
                 if monitor is not None:
