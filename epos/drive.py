@@ -825,9 +825,9 @@ class EposDrive:
     def begin_quiet_ticks(self, now_us: int, max_ticks: int, row: MutableSequence[float]) -> int:
         """How many ticks from ``now_us`` on are quiet for this drive, and its current loop's data in ``row``.
 
-        A quiet tick is one in which nothing is sent, what arrives is only latched (a synchronous RxPDO, say, or
-        another node's PDO, ignored), the state machine and the protocol services have nothing due, and no 1 kHz
-        task runs before its end (a stretch may end at a whole millisecond, whose 1 kHz tasks follow its current
+        A quiet tick is one in which what arrives leaves nothing to do but send what it made at once (a
+        synchronous RxPDO is latched, another node's PDO ignored, a SYNC's TxPDOs sampled), the state machine and
+        the protocol services have nothing due, and no 1 kHz task runs before its end (a stretch may end at a whole millisecond, whose 1 kHz tasks follow its current
         loop: :meth:`end_quiet_ticks` runs them): only the 10 kHz current loop works, on a demand that
         stays constant (or, with the power stage off, the winding stays open). Such ticks are run elsewhere for
         several drives at once: for external-shaft drives by :class:`hil.cosim.CoSimulation` with the plant, for
@@ -853,8 +853,10 @@ class EposDrive:
             ``memoryview`` of one, the cheapest) is written with one ``struct`` call per block of columns.
 
         The frames latched for the tick at ``now_us`` are taken in first, as the tick itself would take them in
-        (the caller has delivered everything due at that tick); if they make frames, or leave anything to do,
-        the tick is not quiet and runs the ordinary way, which sends those frames first.
+        (the caller has delivered everything due at that tick); if they leave anything to do, the tick is not
+        quiet and runs the ordinary way. The frames they make are that tick's first either way: the ordinary
+        tick sends them first, :meth:`end_quiet_ticks` returns them first; the stretch is then one tick long (they
+        reach the other nodes at the next tick, delivered as usual).
 
         Returns
         -------
@@ -873,19 +875,24 @@ class EposDrive:
             return 0
         if self._inbound:
             # The frames due at this tick are taken in now, as the tick's first step would (_tick_to_port); the
-            # checks below see what they did. Frames they made go out first if the tick runs the ordinary way.
+            # checks below see what they did. The frames they make (the TxPDOs a SYNC triggers) go out at this
+            # tick either way: first among this tick's frames, from end_quiet_ticks or from the ordinary tick.
             out: list[CanFrame] = []
             self._take_inbound(now_us, out)
             if out:
                 self._dispatched += out
-                return 0
             if self._inbound:
                 return 0  # frames stamped later (the tick runs the ordinary way; they wait as they would)
-        if self._quick_stop_ramp is not None or self.store.revision != self._tick_revision:
+        if self._quick_stop_ramp is not None:
             return 0
         sdo = self.sdo
         if self.nmt.commands_pending or sdo.requests_pending or sdo.transfer_open or self.emcy.pending:
             return 0
+        revision = self.store.revision
+        if revision != self._tick_revision:
+            # What the frames wrote (a synchronous RxPDO applied at the SYNC, say): re-read now, as the tick's
+            # current-loop step would first thing (_drive_step); nothing else can change the store before it.
+            self._refresh_tick_parameters(revision)
         load_nm = self.load_torque_nm
         if free and type(load_nm) is not float and type(load_nm) is not int:
             return 0  # e.g. a numpy scalar, whose arithmetic with floats may differ from float64's
@@ -918,6 +925,9 @@ class EposDrive:
         ticks = -(-(horizon_us - now_us) // TICK_US)
         if ticks > max_ticks:
             ticks = max_ticks
+        if self._dispatched and ticks > 1:
+            # Frames sent at this tick reach the other nodes at the next one, where they are delivered as usual.
+            ticks = 1
         if ticks <= 0:
             return 0
         if not sm.settled_through(now_us, now_us + (ticks - 1) * TICK_US):
@@ -1001,9 +1011,11 @@ class EposDrive:
     def end_quiet_ticks(self, now_us: int, ticks: int, row: Sequence[float]) -> list[CanFrame]:
         """Take back the state of ``ticks`` quiet ticks run from ``now_us`` on (:meth:`begin_quiet_ticks`).
 
-        If the last of them is at a whole millisecond, the rest of that tick runs here, on the state taken back
-        (as the tick's own steps 7-8 would: the 1 kHz tasks on the shaft after the tick, then the services), and
-        the frames it makes are returned (stamped with that tick's time); else the result is ``[]``.
+        The result is the frames of the stretch's last tick, in the order that tick would send them: first those
+        that taking in the frames made (:meth:`begin_quiet_ticks`: a stretch of one tick then), then, if the tick
+        is at a whole millisecond, those of the rest of that tick, which runs here on the state taken back (as the
+        tick's own steps 7-8 would: the 1 kHz tasks on the shaft after the tick, then the services); stamped with
+        that tick's time. Usually ``[]``.
 
         Nothing happens for ``ticks == 0``. ``row`` has the layout :meth:`begin_quiet_ticks` filled (the same
         object, or a copy such as its ``tolist()``); only its :data:`QUIET_LAYOUT` columns are read (a copy of a
@@ -1050,10 +1062,15 @@ class EposDrive:
         else:
             power_stage.enabled = False  # the winding open: no current, no torque (as _drive_step)
         self._next_tick_us = last_us + TICK_US
-        if last_us % SLOW_TICK_US:
+        out = self._dispatched  # the frames the first tick's intake made (a one-tick stretch): first, as there
+        if out:
+            self._dispatched = []
+        elif last_us % SLOW_TICK_US:
             return []
-        out: list[CanFrame] = []
-        self._tick_from_port(last_us, out)
+        else:
+            out = []
+        if last_us % SLOW_TICK_US == 0:
+            self._tick_from_port(last_us, out)
         return out
 
     # -- faults -----------------------------------------------------------------------------

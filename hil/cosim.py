@@ -817,8 +817,8 @@ class CoSimulation:
         #: Whether :meth:`run_quiet_ticks` may run: ``None`` (default) when the kernels are compiled, ``True`` or
         #: ``False`` to force it (set before the first tick; the tests compare both ways).
         self.quiet_ticks: bool | None = None
-        #: The frames the drives made at the last tick of a quiet stretch that ended at a whole millisecond, as
-        #: ``(node_id, frame)`` in the drives' order (:meth:`run_quiet_ticks`); the scheduler sends them as that
+        #: The frames the drives made at the last tick of a quiet stretch (a SYNC's TxPDOs, in a stretch of one
+        #: tick; the 1 kHz tasks' and services', at a whole millisecond), as ``(node_id, frame)`` in the drives' order (:meth:`run_quiet_ticks`); the scheduler sends them as that
         #: tick's and empties the list.
         self.last_tick_frames: list[tuple[int, CanFrame]] = []
         self._quiet_rows: list[Any] = []
@@ -993,11 +993,12 @@ class CoSimulation:
     def run_quiet_ticks(self, now_us: int, max_ticks: int) -> int:
         """Run up to ``max_ticks`` quiet ticks from ``now_us`` in one compiled call; return how many ran (maybe 0).
 
-        A quiet tick is one in which no drive sends a frame or has more to do with one than latch it, and no 1 kHz
-        task runs before its end (``EposDrive.begin_quiet_ticks``): the scheduler calls this when no frame is on its
-        way and those due at ``now_us`` have been delivered, and runs the ticks one by one when it returns 0. A
-        stretch that ends at a whole millisecond ends with that tick's 1 kHz tasks and services, run by the drives
-        (``end_quiet_ticks``); the frames they make are left in :attr:`last_tick_frames` for the scheduler.
+        A quiet tick is one in which no drive has more to do with a frame than latch it or send what it made at once
+        (a SYNC's TxPDOs), and no 1 kHz task runs before its end (``EposDrive.begin_quiet_ticks``): the scheduler
+        calls this when no frame is on its way and those due at ``now_us`` have been delivered, and runs the ticks
+        one by one when it returns 0. The frames of a stretch's last tick (those the frames taken in made, in a
+        stretch of one tick; those of the 1 kHz tasks and services of a tick at a whole millisecond, run by the
+        drives in ``end_quiet_ticks``) are left in :attr:`last_tick_frames` for the scheduler.
 
         The arithmetic is :meth:`_tick`'s, in the same order, compiled (:mod:`hil.cosim_kernels`): the same bits as
         ticking one by one. It applies to the default plant step (one tick) and midpoint rule, a plant with a
@@ -1036,7 +1037,7 @@ class CoSimulation:
         made = self.last_tick_frames
         for drive, row in zip(self.drives, rows):  # the rows the loop left its results in
             frames = drive.end_quiet_ticks(now_us, ran, row)  # type: ignore[attr-defined]
-            if frames:  # a stretch that ended at a whole millisecond: that tick's 1 kHz tasks and services
+            if frames:  # the last tick's: the frames taken in made them, or its 1 kHz tasks and services did
                 made.extend([(drive.node_id, frame) for frame in frames])
         values = state.tolist()
         self._x = values[: 2 * n]

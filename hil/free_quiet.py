@@ -117,9 +117,10 @@ class FreeQuietGroup:
     quiet_ticks : bool or None
         As the parameter; may be changed between ticks.
     last_tick_frames : list of (int, CanFrame)
-        The frames the drives made at the last tick of a stretch that ended at a whole millisecond (its 1 kHz tasks
-        and services run after the kernel, in ``end_quiet_ticks``), as ``(node_id, frame)`` in the drives' order;
-        the scheduler sends them as that tick's and empties the list.
+        The frames the drives made at the last tick of a stretch: those that the frames taken in at its first tick
+        made (a SYNC's TxPDOs; the stretch is then one tick), and those of a tick at a whole millisecond (its 1 kHz
+        tasks and services run after the kernel, in ``end_quiet_ticks``), as ``(node_id, frame)`` in the drives'
+        order; the scheduler sends them as that tick's and empties the list.
     min_ticks : int
         The shortest stretch worth running here (default 2): handing the drives' state over (``begin_quiet_ticks``
         and ``end_quiet_ticks``, which rewrite a row's constant columns only when they change) still costs about
@@ -220,6 +221,6 @@ class FreeQuietGroup:
             made = self.last_tick_frames
             for drive, row in zip(self.ports, self._rows):  # the rows the kernel left its results in
                 frames = drive.end_quiet_ticks(now_us, ran, row)
-                if frames:  # a stretch that ended at a whole millisecond: that tick's 1 kHz tasks and services
+                if frames:  # the last tick's: the frames taken in made them, or its 1 kHz tasks and services did
                     made.extend([(drive.node_id, frame) for frame in frames])
         return ran

@@ -205,6 +205,8 @@ class DeviceStateMachine:
         self._deadline_us: int | None = None
         self._quick_stop_ramp_done = False
         self._log: deque[int] = deque(maxlen=TRANSITION_LOG_LENGTH)
+        # (state, controlword) -> whether applying that controlword there changes nothing (`_command_is_idle`).
+        self._idle_commands: dict[tuple[State402, int], bool] = {}
 
     # ----------------------------------------------------------------------------------- inputs
 
@@ -399,18 +401,29 @@ class DeviceStateMachine:
         return deadline is None or deadline > last_us
 
     def settled_through(self, now_us: int, last_us: int) -> bool:
-        """Whether :meth:`settled` would say True at every time from ``now_us`` to ``last_us``, taking no time.
+        """Whether :meth:`advance` would change nothing from ``now_us`` to ``last_us`` but the time, taking no time.
 
         For a caller that runs several ticks at once (``epos.EposDrive.end_quiet_ticks``): it asks first, runs
-        the ticks, then gives the time of the last one it ran to :meth:`take_time`.
+        the ticks, then gives the time of the last one it ran to :meth:`take_time`. True where :meth:`settled`
+        would say True at every one of those times, and also with a latched controlword whose application
+        changes nothing (a cyclic host's rewrite of the command it gave last, say: Enable Operation in Operation
+        Enabled), which the first tick's :meth:`advance` would only consume; :meth:`take_time` consumes it.
         """
         last = self._now_us
         if last is not None and now_us < last:
             return False
+        state = self._state
+        if self._command_pending and state not in _DEFERRING_STATES and state not in _UNSETTLED_STATES:
+            if not self._command_is_idle():
+                return False
+            deadline = self._deadline_us
+            return deadline is None or deadline > last_us
         return self._settled_until(last_us)
 
     def take_time(self, now_us: int) -> None:
-        """Take the time ``now_us`` as :meth:`settled` does (after :meth:`settled_through` said True up to it).
+        """Take the time ``now_us`` as :meth:`advance` would have at the ticks :meth:`settled_through` said True for.
+
+        A latched controlword that changes nothing is consumed, as the first of those ticks would consume it.
 
         Raises
         ------
@@ -421,6 +434,31 @@ class DeviceStateMachine:
         if last is not None and now_us < last:
             raise ValueError(f"time went backwards: {now_us} us after {last} us")
         self._now_us = now_us
+        state = self._state
+        if self._command_pending and state not in _DEFERRING_STATES and state not in _UNSETTLED_STATES:
+            self._command_pending = False
+            self._fault_reset_edge = False
+
+    def _command_is_idle(self) -> bool:
+        """Whether applying the latched controlword now (``_apply_controlword``) would only consume it."""
+        state = self._state
+        if self._fault_reset_edge and state is _ST_FAULT:
+            return False
+        key = (state, self._controlword)
+        idle = self._idle_commands.get(key)
+        if idle is None:
+            if state in _DEAF_STATES:
+                idle = True
+            else:
+                command = decode_command(self._controlword)
+                if command is None:
+                    idle = True
+                elif state is _ST_READY_TO_SWITCH_ON and command is _CMD_ENABLE_OPERATION:
+                    idle = False  # 3 then 4 (`_apply_controlword`)
+                else:
+                    idle = (state, command) not in _COMMAND_TRANSITIONS
+            self._idle_commands[key] = idle
+        return idle
 
     # ---------------------------------------------------------------------------------- outputs
 

@@ -243,6 +243,56 @@ def test_frames_made_by_a_frame_taken_in_go_out_first_in_the_ordinary_tick() -> 
     assert frames[0].data == b"\x00"
 
 
+def _operational_drive() -> EposDrive:
+    """An enabled drive in current mode, NMT Operational with the synchronous layout (TxPDOs at each SYNC)."""
+    drive = EposDrive(1, DriveConfig(overcurrent_a=9.0))
+    drive.attach_shaft(0.25, 0.0)
+    network = LockstepNetwork(Scheduler([drive]))
+    node = BaseNode402(1, eds_path())
+    network.add_node(node)
+    network.run_for(100)
+    epos2.set_operation_mode(node, epos2.MaxonMode.CURRENT)
+    epos2.apply_pdo_layout(node, epos2.CURRENT_MODE_SYNC)
+    node.nmt.state = "OPERATIONAL"
+    epos2.enable(node)
+    network.run_until(network.now_us - network.now_us % 1000 + 1000 + 100)  # just past a whole millisecond
+    network.disconnect()
+    return drive
+
+
+@pytest.mark.parametrize("fn", KERNELS, ids=["compiled", "python"])
+@pytest.mark.parametrize("at_ms", [False, True], ids=["mid-millisecond", "at-a-millisecond"])
+def test_a_sync_whose_txpdos_go_out_runs_as_one_quiet_tick(fn, at_ms: bool) -> None:  # type: ignore[no-untyped-def]
+    # Each drive the same from the same steps; one runs the SYNC's tick quiet, its twin the ordinary way.
+    quiet, ordinary = _operational_drive(), _operational_drive()
+    now = quiet.next_deadline_us()
+    assert now is not None and now % 1000 == 100
+    if at_ms:
+        for drive in (quiet, ordinary):
+            drive.advance(now + 800)  # up to the millisecond's tick, whose 1 kHz tasks then follow the SYNC's TxPDOs
+        now += 900
+    for drive in (quiet, ordinary):
+        drive.receive(CanFrame(0x201, bytes([0x0F, 0x00, 0xE8, 0x03]), timestamp_us=now - 100))  # Enable Operation again, 1 A
+        drive.advance(now)  # the RxPDO is latched for the next SYNC
+        drive.set_shaft_state(0.25, 3.0)
+        drive.receive(CanFrame(0x080, b"", timestamp_us=now + 100))
+    now += 100
+    row = np.zeros(QUIET_FIELDS)
+    assert quiet.begin_quiet_ticks(now, 10, row) == 1  # the TxPDOs go out at this tick, so it is the only one
+    assert row[0] == 1.0  # the RxPDO's set value, applied by the SYNC
+    out = np.zeros_like(row)
+    assert fn(row, out)
+    frames = quiet.end_quiet_ticks(now, 1, out)
+    expected = ordinary.advance_to_port(now) + ordinary.finish_tick()
+    assert [f.can_id for f in expected][:2] == [0x181, 0x281]  # the synchronous TxPDOs first
+    assert [(f.can_id, f.data, f.timestamp_us) for f in frames] == [(f.can_id, f.data, f.timestamp_us) for f in expected]
+    assert (quiet.motor.current_a, quiet.current_controller.integrator_v, quiet.current_demand_a) == (
+        ordinary.motor.current_a, ordinary.current_controller.integrator_v, ordinary.current_demand_a,
+    )  # fmt: skip
+    assert quiet.state_machine.settled(now + 100) and ordinary.state_machine.settled(now + 100)  # consumed
+    assert quiet.next_deadline_us() == ordinary.next_deadline_us() == now + 100
+
+
 # -- a whole run --------------------------------------------------------------------------------------------------
 
 
