@@ -17,7 +17,9 @@ The real-time factor is simulated seconds per wall second (above 1: faster than 
 
 ``--breakdown`` adds one run per system with its parts timed (plant step, drives, the rest of the coupled tick,
 the scheduler, the quiet stretches run at once by ``CoSimulation.run_quiet_ticks``, the host), in microseconds of
-wall time per 100 us tick (averaged over all ticks, quiet or not).
+wall time per 100 us tick (averaged over all ticks, quiet or not), and the bound the host's share alone puts on
+the real-time factor (``<system>_host_bound_rtf``: 100 us / host us per tick, the factor with drives and plant
+that cost nothing).
 
 Run: ``.venv/bin/python bench/lockstep_cosim.py [--seconds 1.0] [--repeats 3] [--systems rehab,delta,rrr] [--breakdown]``
 """
@@ -144,12 +146,13 @@ def run_once(build: Callable[[], Bench], seconds: float) -> tuple[float, str]:
 
 def breakdown(build: Callable[[], Bench], seconds: float) -> dict[str, float]:
     """Wall time per 100 us tick (us) in the plant step, the drives' two tick halves, the rest of the coupled tick,
-    the quiet stretches, the rest of the scheduler's work, and the host (everything outside the scheduler), from one
-    timed run.
+    the quiet stretches, the rest of the scheduler's work, and the host (everything outside the scheduler, and the
+    drives' frames handed to canopen inside it), from one timed run.
 
-    ``quiet`` is the time in ``CoSimulation.run_quiet_ticks`` (the drives' hand-over, the compiled stretch, and the
-    1 kHz tasks of a stretch that ends at a whole millisecond); ``plant``, ``drives`` and ``coupling`` are those of
-    the ticks run one by one. Each part is wrapped in ``time.perf_counter_ns`` (about 0.3 us per call on top), so
+    ``quiet`` is the time in ``CoSimulation.run_quiet_ticks`` (the drives' hand-over with the frames they take in,
+    such as the SYNC and its TxPDOs, the compiled stretch, and the 1 kHz tasks of a stretch that ends at a whole
+    millisecond); ``plant``, ``drives`` and ``coupling`` are those of the ticks run one by one (none, where every
+    tick is quiet). Each part is wrapped in ``time.perf_counter_ns`` (about 0.3 us per call on top), so
     the parts add up to a little more than an unwrapped run.
     """
     import hil.cosim as cosim_module
@@ -180,6 +183,9 @@ def breakdown(build: Callable[[], Bench], seconds: float) -> dict[str, float]:
     wrap(scheduler_module.Scheduler, "run_quiet", "scheduler")
     wrap(EposDrive, "advance_to_port", "drives")
     wrap(EposDrive, "finish_tick", "drives")
+    # The drives' frames handed to canopen (LockstepNetwork._deliver, the scheduler's sink: canopen's notify and the
+    # TxPDO maps' callbacks), inside the scheduler's calls but the host's work.
+    wrap(bench.network.scheduler, "sink", "deliveries")
     try:
         start = time.perf_counter_ns()
         bench.controller.run(seconds)
@@ -196,9 +202,9 @@ def breakdown(build: Callable[[], Bench], seconds: float) -> dict[str, float]:
         "plant": get("plant", 0.0),
         "drives": get("drives", 0.0),
         "coupling": get("tick", 0.0) - get("plant", 0.0) - get("drives", 0.0),
-        "scheduler": get("scheduler", 0.0) - get("tick", 0.0) - get("quiet", 0.0),
+        "scheduler": get("scheduler", 0.0) - get("tick", 0.0) - get("quiet", 0.0) - get("deliveries", 0.0),
         "quiet": get("quiet", 0.0),
-        "host": (wall / 1e3 - totals.get("scheduler", 0) / 1e3) / ticks,
+        "host": (wall / 1e3 - totals.get("scheduler", 0) / 1e3) / ticks + get("deliveries", 0.0),
         "total": wall / 1e3 / ticks,
     }
 
@@ -236,6 +242,10 @@ def main() -> None:
             print(f"  {name:6s} us per tick: " + ", ".join(f"{k} {v:.1f}" for k, v in parts.items()))
             for k in ("plant", "drives", "quiet", "host"):
                 figures[f"{name}_{k}_us"] = parts[k]
+            # The host alone (canopen, the law, the cycle's own work) takes this share of each tick's wall time: with
+            # drives and plant that cost nothing the real-time factor could not exceed 100 us / host_us.
+            figures[f"{name}_host_bound_rtf"] = 100.0 / parts["host"]
+            print(f"  {name:6s} the host alone bounds the real-time factor at {100.0 / parts['host']:.2f}")
     figures["deterministic"] = int(deterministic)
     print(result_line("lockstep_cosim", **figures))
 
