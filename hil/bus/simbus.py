@@ -54,6 +54,7 @@ import numpy as np
 
 from epos.frames import CanFrame
 
+from ..log_limit import DEFAULT_LOG_LIMIT, check_log_limit, log_capacity
 from ..scheduler import HOST, Delivery, Sender, restamped
 
 __all__ = [
@@ -580,6 +581,10 @@ class SimBus:
         The only source of randomness; required when ``faults`` has a random component. Draws happen in a
         fixed order (drop and delay when a frame is enqueued, corruption when a transmission starts, error
         events as the bus time reaches them), so one seed gives one trace.
+    log_limit : int or None, default 100_000
+        How many entries :attr:`log` keeps at least: once it holds more than twice as many, the oldest are
+        deleted down to this many (see :mod:`hil.log_limit`). ``None`` keeps every entry. :meth:`stats` does not
+        depend on it; :meth:`load_profile` covers only the time the log still holds.
 
     Attributes
     ----------
@@ -587,13 +592,17 @@ class SimBus:
     bit_time_ns : int
     faults : FaultConfig
     log : list of Transmission
-        Every occupation of the bus so far, in time order.
+        The occupations of the bus, in time order: every one so far with ``log_limit=None``, else the last
+        ``log_limit`` at least and ``2 * log_limit`` at most.
+    log_dropped : int
+        Entries deleted from the front of :attr:`log` so far: ``log[i]`` is occupation number
+        ``log_dropped + i`` since the start.
 
     Raises
     ------
     ValueError
-        For a bitrate that is not a positive integer up to 1 Mbit/s with a whole-nanosecond bit time, or
-        random faults without a generator.
+        For a bitrate that is not a positive integer up to 1 Mbit/s with a whole-nanosecond bit time,
+        random faults without a generator, or a ``log_limit`` that is neither a positive integer nor None.
     TypeError
         If ``rng`` is not a ``numpy.random.Generator``.
 
@@ -612,6 +621,7 @@ class SimBus:
         *,
         faults: FaultConfig | None = None,
         rng: np.random.Generator | None = None,
+        log_limit: int | None = DEFAULT_LOG_LIMIT,
     ) -> None:
         if isinstance(bitrate, bool) or not isinstance(bitrate, int) or not 0 < bitrate <= _MAX_BITRATE:
             raise ValueError(f"bitrate must be an integer in 1..{_MAX_BITRATE} bit/s, got {bitrate!r}")
@@ -627,10 +637,14 @@ class SimBus:
             raise TypeError(f"rng must be a numpy.random.Generator, got {rng!r}")
         if faults.needs_rng and rng is None:
             raise ValueError("random faults need a seeded generator: pass rng=numpy.random.default_rng(seed)")
+        self._log_limit = check_log_limit(log_limit, "SimBus")
         self.bitrate = bitrate
         self.bit_time_ns = _NS_PER_S // bitrate
         self.faults = faults
         self.log: list[Transmission] = []
+        self.log_dropped = 0
+        self._log_capacity = log_capacity(self._log_limit)
+        self._log_from_ns = 0  # the end of the last entry deleted from the log: the log is whole from there on
         self._rng = rng
         self._now_ns = 0
         self._bus_free_ns = 0
@@ -652,6 +666,20 @@ class SimBus:
     def now_us(self) -> int:
         """Time of the last :meth:`advance`, microseconds."""
         return self._now_ns // 1000
+
+    @property
+    def log_limit(self) -> int | None:
+        """Entries :attr:`log` keeps at least (``None``: all), as given to the constructor."""
+        return self._log_limit
+
+    @property
+    def log_from_us(self) -> int:
+        """From this time on (microseconds) :attr:`log` holds every occupation of the bus.
+
+        0 until entries have been deleted from it; then the end of the last one deleted, rounded up. The
+        earliest ``start_us`` :meth:`load_profile` accepts.
+        """
+        return _ceil_us(self._log_from_ns)
 
     @property
     def next_ticket(self) -> int:
@@ -822,33 +850,53 @@ class SimBus:
             bus_off_discarded=c.bus_off_discarded,
         )
 
-    def load_profile(self, window_us: int) -> list[float]:
-        """Bus load in consecutive windows of ``window_us`` from 0 to the last advance (last window partial).
+    def load_profile(self, window_us: int, *, start_us: int = 0) -> list[float]:
+        """Bus load in consecutive windows of ``window_us`` from ``start_us`` to the last advance (last partial).
+
+        Computed from :attr:`log`, so it needs the log to reach back to ``start_us``: with a ``log_limit``, once
+        entries have been deleted, windows may only start at :attr:`log_from_us` or later.
 
         Parameters
         ----------
         window_us : int
             Window length, microseconds (positive).
+        start_us : int, default 0
+            Start of the first window, microseconds, from :attr:`log_from_us` to the last advance.
 
         Returns
         -------
         list of float
             The busy fraction of each window, 0 to 1.
+
+        Raises
+        ------
+        ValueError
+            If ``window_us`` is not positive, ``start_us`` is negative or lies after the last advance, or it
+            lies before :attr:`log_from_us` (the log no longer holds that time).
         """
         width_ns = operator.index(window_us) * 1000
         if width_ns <= 0:
             raise ValueError(f"window_us must be positive, got {window_us}")
+        first_ns = operator.index(start_us) * 1000
         now_ns = self._now_ns
-        count = -(-now_ns // width_ns)
+        if not 0 <= first_ns <= now_ns:
+            raise ValueError(f"start_us = {start_us} lies outside 0 to the medium's time {self.now_us} us")
+        if first_ns < self._log_from_ns:
+            raise ValueError(
+                f"the bus log holds the bus time from {self.log_from_us} us on only ({self.log_dropped} entries "
+                f"deleted, log_limit={self._log_limit}): pass start_us >= {self.log_from_us}, or build the "
+                f"SimBus with log_limit=None to keep the whole run; start_us = {start_us}"
+            )
+        count = -(-(now_ns - first_ns) // width_ns)
         busy = [0] * count
         for item in self.log:
-            start, end = item.start_ns, min(item.end_ns, now_ns)
+            start, end = max(item.start_ns, first_ns), min(item.end_ns, now_ns)
             while start < end:
-                index = start // width_ns
-                stop = min(end, (index + 1) * width_ns)
+                index = (start - first_ns) // width_ns
+                stop = min(end, first_ns + (index + 1) * width_ns)
                 busy[index] += stop - start
                 start = stop
-        return [b / min(width_ns, now_ns - k * width_ns) for k, b in enumerate(busy)]
+        return [b / min(width_ns, now_ns - first_ns - k * width_ns) for k, b in enumerate(busy)]
 
     # -- internals ------------------------------------------------------------------------------------
 
@@ -954,7 +1002,7 @@ class SimBus:
         delivered = restamped(frame, _ceil_us(eof_ns))
         delivery = Delivery(delivered, entry.sender, self._offline(eof_ns))
         self._in_flight.append((eof_ns, entry.ticket, delivery, entry.bits, entry.stuff, entry.produced_ns))
-        self.log.append(Transmission(start_ns, end_ns, frame, entry.sender, "delivered"))
+        self._record(Transmission(start_ns, end_ns, frame, entry.sender, "delivered"))
         self._bus_free_ns = end_ns
         self._counters.busy_ns += end_ns - start_ns
 
@@ -963,7 +1011,7 @@ class SimBus:
         flag_end_ns = start_ns + (error_bit + ERROR_FLAG_BITS) * bt
         end_ns = start_ns + (error_bit + ERROR_FRAME_BITS) * bt
         self._signal_error(flag_end_ns)
-        self.log.append(Transmission(start_ns, end_ns, entry.frame, entry.sender, "corrupted"))
+        self._record(Transmission(start_ns, end_ns, entry.frame, entry.sender, "corrupted"))
         self._bus_free_ns = end_ns
         c = self._counters
         c.busy_ns += end_ns - start_ns
@@ -979,9 +1027,19 @@ class SimBus:
         bt = self.bit_time_ns
         end_ns = start_ns + ERROR_FRAME_BITS * bt
         frame = self._signal_error(start_ns + ERROR_FLAG_BITS * bt)
-        self.log.append(Transmission(start_ns, end_ns, frame, None, "error"))
+        self._record(Transmission(start_ns, end_ns, frame, None, "error"))
         self._bus_free_ns = end_ns
         self._counters.busy_ns += end_ns - start_ns
+
+    def _record(self, transmission: Transmission) -> None:
+        log = self.log
+        log.append(transmission)
+        if len(log) > self._log_capacity:
+            assert self._log_limit is not None
+            excess = len(log) - self._log_limit
+            self._log_from_ns = log[excess - 1].end_ns
+            del log[:excess]
+            self.log_dropped += excess
 
     def _signal_error(self, at_ns: int) -> CanFrame:
         frame = CanFrame(0, error=True, timestamp_us=_ceil_us(at_ns))
