@@ -36,6 +36,7 @@ import canopen
 
 from epos.frames import CanFrame, new_frame
 
+from ..log_limit import DEFAULT_LOG_LIMIT, check_log_limit, log_capacity
 from ..scheduler import Scheduler, check_whole_ticks
 
 __all__ = ["DEFAULT_SETTLE_LIMIT_US", "LockstepNetwork", "LockstepSettleError"]
@@ -63,13 +64,23 @@ class LockstepNetwork(canopen.Network):
         with a timed medium, which runs until the bus has settled (see the module docstring).
     settle_limit_us : int
         Timed medium only: the most simulated time one send may run while waiting for the bus to settle.
+    log_limit : int or None, default 100_000
+        How many frames :attr:`sent` and :attr:`received` each keep at least: once one holds more than twice
+        as many, its oldest are deleted down to this many (see :mod:`hil.log_limit`). ``None`` keeps every frame. A
+        trace of the whole run comes from :attr:`taps` (a :class:`hil.recorder.TraceRecorder`), not from these.
 
     Attributes
     ----------
     sent : list of CanFrame
-        The frames the host sent, stamped with the time they were queued.
+        The frames the host sent, stamped with the time they were queued: all of them with
+        ``log_limit=None``, else the last ``log_limit`` at least and ``2 * log_limit`` at most.
     received : list of CanFrame
-        The drives' frames handed to canopen, stamped with simulation time (timed medium: end of frame).
+        The drives' frames handed to canopen, stamped with simulation time (timed medium: end of frame);
+        bounded as :attr:`sent`.
+    sent_dropped, received_dropped : int
+        Frames deleted from the front of :attr:`sent` / :attr:`received` so far: ``sent[i]`` is the host's
+        frame number ``sent_dropped + i`` since the start (a position to come back to is
+        ``sent_dropped + len(sent)``, not ``len(sent)``, once frames may be deleted).
     taps : list of callable
         Called with every frame on the bus in bus order: the host's and the drives' (a trace recorder).
         Ideal medium: a host frame when sent, a drive frame when produced; timed medium: every frame,
@@ -78,8 +89,8 @@ class LockstepNetwork(canopen.Network):
     Raises
     ------
     ValueError
-        If ``response_time_us`` is not a positive whole number of ticks, or ``settle_limit_us`` is not a
-        positive integer.
+        If ``response_time_us`` is not a positive whole number of ticks, ``settle_limit_us`` is not a
+        positive integer, or ``log_limit`` is neither a positive integer nor None.
     """
 
     def __init__(
@@ -88,17 +99,22 @@ class LockstepNetwork(canopen.Network):
         *,
         response_time_us: int = 100,
         settle_limit_us: int = DEFAULT_SETTLE_LIMIT_US,
+        log_limit: int | None = DEFAULT_LOG_LIMIT,
     ) -> None:
         super().__init__(bus=None)
         if response_time_us <= 0 or response_time_us % scheduler.tick_us:
             raise ValueError(f"response_time_us must be a positive multiple of {scheduler.tick_us} us")
         if isinstance(settle_limit_us, bool) or not isinstance(settle_limit_us, int) or settle_limit_us <= 0:
             raise ValueError(f"settle_limit_us must be a positive integer of microseconds, got {settle_limit_us!r}")
+        self._log_limit = check_log_limit(log_limit, "LockstepNetwork")
         self.scheduler = scheduler
         self.response_time_us = response_time_us
         self.settle_limit_us = settle_limit_us
         self.sent: list[CanFrame] = []
         self.received: list[CanFrame] = []
+        self.sent_dropped = 0
+        self.received_dropped = 0
+        self._log_capacity = log_capacity(self._log_limit)
         self.taps: list[Callable[[CanFrame], None]] = []
         self._timed = scheduler.medium is not None
         self._deferred: list[CanFrame] | None = None
@@ -113,11 +129,19 @@ class LockstepNetwork(canopen.Network):
         """Simulation time: the scheduler's ``now_us``."""
         return self.scheduler.now_us
 
+    @property
+    def log_limit(self) -> int | None:
+        """Frames :attr:`sent` and :attr:`received` each keep at least (``None``: all), as given."""
+        return self._log_limit
+
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:  # type: ignore[override]
         """Put a frame on the bus and run the simulation until the drives have answered."""
         scheduler = self.scheduler
         frame = new_frame(int(can_id), bytes(data), bool(remote), False, None, scheduler.now_us, False)
-        self.sent.append(frame)
+        sent = self.sent
+        sent.append(frame)
+        if len(sent) > self._log_capacity:
+            self.sent_dropped += self._trim(sent)
         deferred = self._deferred
         if deferred is not None:
             if not self._timed:
@@ -206,8 +230,18 @@ class LockstepNetwork(canopen.Network):
         for tap in self.taps:
             tap(frame)
 
+    def _trim(self, frames: list[CanFrame]) -> int:
+        """Delete the oldest frames down to the log limit; return how many."""
+        assert self._log_limit is not None
+        excess = len(frames) - self._log_limit
+        del frames[:excess]
+        return excess
+
     def _deliver(self, frame: CanFrame) -> None:
-        self.received.append(frame)
+        received = self.received
+        received.append(frame)
+        if len(received) > self._log_capacity:
+            self.received_dropped += self._trim(received)
         if not self._timed:
             for tap in self.taps:
                 tap(frame)
