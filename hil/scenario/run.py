@@ -97,10 +97,12 @@ class RunResult:
 
 
 def _medium(scenario: Scenario) -> SimBus:
+    # The whole log: the report's load profile covers the whole run (the trace recorder keeps every frame anyway).
     faults = dict(scenario.bus.faults)
     if not faults:
-        return SimBus(scenario.bus.bitrate)
-    return SimBus(scenario.bus.bitrate, faults=FaultConfig(**faults), rng=np.random.default_rng(scenario.bus.seed))
+        return SimBus(scenario.bus.bitrate, log_limit=None)
+    rng = np.random.default_rng(scenario.bus.seed)
+    return SimBus(scenario.bus.bitrate, faults=FaultConfig(**faults), rng=rng, log_limit=None)
 
 
 class _Sampler:
