@@ -1194,6 +1194,18 @@ _Put = Callable[[bytearray, Sequence[int | float]], bool]
 _FLOAT32_MAX: Final = struct.unpack("<f", b"\xff\xff\x7f\x7f")[0]
 
 
+def _type_range(packer: struct.Struct) -> tuple[float, float]:
+    """The values a one-field struct of a numeric type packs (a float: the finite ones of its width)."""
+    code = packer.format[-1]
+    if code in "fd":
+        largest = _FLOAT32_MAX if code == "f" else sys.float_info.max
+        return -largest, largest
+    bits = 8 * packer.size
+    if code.islower():  # a signed integer
+        return -(1 << (bits - 1)), (1 << (bits - 1)) - 1
+    return 0, (1 << bits) - 1
+
+
 class PdoValues:
     """The values one canopen ``PdoMap`` maps, read from its data in one go or written into it in place.
 
@@ -1264,8 +1276,11 @@ class PdoValues:
                 continue
             assert isinstance(packer, struct.Struct)
             if first:
-                low = -math.inf if od.min is None else od.min
-                high = math.inf if od.max is None else od.max
+                # The object's min/max within what its type holds: a value outside the type goes through .raw too,
+                # which raises canopen's error (a struct refusing it would have cleared the field first).
+                type_low, type_high = _type_range(packer)
+                low = type_low if od.min is None else max(od.min, type_low)
+                high = type_high if od.max is None else min(od.max, type_high)
                 writers[var.index] = (packer, var.offset // 8, low, high, od.data_type in datatypes.FLOAT_TYPES)
             contiguous = contiguous and var.offset == end_bit
             end_bit = var.offset + var.length
@@ -1438,7 +1453,7 @@ class PdoValues:
 
     def _putter(self, indices: tuple[int, ...]) -> _Put | None:
         """``put(data, values)``: the values of ``indices`` packed into ``data`` with one struct call, True, if each
-        passes :meth:`_pack`'s check narrowed to what its field's type holds (ints compared with ints); False, and
+        passes :meth:`_pack`'s check (the object's min/max within what its field's type holds); False, and
         nothing written, otherwise. ``None`` unless every object takes the struct path and their fields follow one
         another. One and two values (a set value; a controlword and a set value) are checked without a loop."""
         codes: list[str] = []
@@ -1455,16 +1470,8 @@ class PdoValues:
             elif offset != end:
                 return None
             end = offset + packer.size
-            code = packer.format[-1]
-            if code in "fd":
-                largest = _FLOAT32_MAX if code == "f" else sys.float_info.max
-                type_low, type_high = -largest, largest
-            elif code.islower():  # a signed integer
-                type_low, type_high = -(1 << (8 * packer.size - 1)), (1 << (8 * packer.size - 1)) - 1
-            else:
-                type_low, type_high = 0, (1 << (8 * packer.size)) - 1
             codes.append(packer.format.lstrip("<"))
-            checks.append((max(low, type_low), min(high, type_high), real))
+            checks.append((low, high, real))  # within the type's range already (_bind)
         if start is None:
             return None
         pack_into = struct.Struct("<" + "".join(codes)).pack_into

@@ -144,6 +144,9 @@ def test_pdo_values_write_what_raw_writes(index: int, value: float, layout) -> N
     except Exception as exc:
         with pytest.raises(type(exc)):
             PdoValues(by_values).write(index, value)
+        # A refused value leaves the frame as it was, as .raw does (a struct refusing it would have cleared the
+        # field before raising).
+        assert bytes(by_values.data) == bytes(by_raw.data) == b"\xa5" * len(by_raw.data)
         return
     PdoValues(by_values).write(index, value)
     assert bytes(by_values.data) == bytes(by_raw.data)
@@ -217,9 +220,10 @@ def _written(mapped: list[int], data: st.DataObject) -> tuple[int, ...]:
 @settings(max_examples=400, deadline=None)
 @given(layout=st.sampled_from(WRITER_LAYOUTS), data=st.data())
 def test_pdo_values_writer_writes_what_write_values_writes(layout, data: st.DataObject) -> None:  # type: ignore[no-untyped-def]
-    # Twin maps, one written by write_values and one by a writer: the same bytes, or the same error.
-    by_values, by_writer = _extended_node(1).rpdo[1], _extended_node(2).rpdo[1]
-    for pdo_map in (by_values, by_writer):
+    # Triplet maps, written by write_values, by a writer and by canopen's .raw one value after the other: the same
+    # bytes, or the same error with the same bytes (the values before the refused one written, the rest untouched).
+    by_values, by_writer, by_raw = _extended_node(1).rpdo[1], _extended_node(2).rpdo[1], _extended_node(3).rpdo[1]
+    for pdo_map in (by_values, by_writer, by_raw):
         _mapped(pdo_map, layout)
         pdo_map.data[:] = b"\xa5" * len(pdo_map.data)  # earlier contents must survive where nothing is written
     indices = _written([index for index, _ in layout], data)
@@ -227,7 +231,11 @@ def test_pdo_values_writer_writes_what_write_values_writes(layout, data: st.Data
     values = tuple(data.draw(st.lists(writer_values, min_size=count, max_size=count)))
     outcomes = []
     writer = PdoValues(by_writer).writer(*indices)
-    for action in (lambda: PdoValues(by_values).write_values(tuple(zip(indices, values))), lambda: writer(values)):
+    def by_raw_values() -> None:
+        for index, value in zip(indices, values):
+            by_raw[index].raw = value
+
+    for action in (lambda: PdoValues(by_values).write_values(tuple(zip(indices, values))), lambda: writer(values), by_raw_values):
         try:
             action()
             outcomes.append(None)
@@ -235,6 +243,8 @@ def test_pdo_values_writer_writes_what_write_values_writes(layout, data: st.Data
             outcomes.append((type(exc), str(exc)))
     assert outcomes[0] == outcomes[1]
     assert bytes(by_writer.data) == bytes(by_values.data)
+    assert (outcomes[2] is None) == (outcomes[0] is None)
+    assert bytes(by_raw.data) == bytes(by_values.data)
 
 
 def test_pdo_values_writer_follows_a_changed_map() -> None:
