@@ -1067,12 +1067,19 @@ class CoSimulation:
         offered = self.plant._midpoint_kernel
         if not (self.quiet_ticks if self.quiet_ticks is not None else JIT_ENABLED):
             return ()
-        if offered is None or offered[0] not in loops or self._n != 3 or self._ticks_per_step != 1:
+        if offered is None or self._n != 3 or self._ticks_per_step != 1:
             return ()
         if self.integrator != "midpoint" or self.coupling._limits:
             return ()
         if not all(callable(getattr(d, "begin_quiet_ticks", None)) for d in self.drives):
             return ()
+        loop = loops.get(offered[0])
+        if loop is None:
+            from .quiet_loops import quiet_loop_for
+
+            loop = quiet_loop_for(offered[0])  # a generated plant step (the RRR arm's): its loop is generated too
+            if loop is None:
+                return ()
         import struct
 
         from epos.drive import QUIET_FIELDS
@@ -1087,7 +1094,7 @@ class CoSimulation:
         self._quiet_buffers = (
             struct.Struct("=15d").pack_into, rec, memoryview(rec).cast("B"), struct.Struct("=3d").unpack_from,
         )  # fmt: skip
-        return (loops[step], prm, cpl, maps, np.zeros(15), drv, np.zeros_like(drv))
+        return (loop, prm, cpl, maps, np.zeros(15), drv, np.zeros_like(drv))
 
     def _derivatives_floats(self, t_s: float, x: list[float], motor_torque: Sequence[float]) -> list[float]:
         """:meth:`_derivatives` on lists of floats (the per-tick path)."""

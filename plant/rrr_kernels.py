@@ -27,9 +27,10 @@ import os
 import sys
 import tempfile
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
-__all__ = ["cache_dir", "midpoint_kernel"]
+__all__ = ["cache_dir", "load_generated_module", "midpoint_kernel"]
 
 logger = logging.getLogger(__name__)
 
@@ -87,7 +88,7 @@ def step(prm, cpl, x, u, dt):
     return midpoint_last_stage(cpl, x, x_mid, u, dt, tau, terms(prm, x_mid[0], x_mid[1], x_mid[2], x_mid[3], x_mid[4], x_mid[5]))
 '''
 
-_loaded: dict[str, Any] = {}
+_loaded: dict[str, ModuleType] = {}
 
 
 def cache_dir() -> Path:
@@ -119,26 +120,37 @@ def midpoint_kernel(mass_source: str, rnea_source: str) -> Any | None:
     returns ``(status, x_new, tau)``.
     """
     text, name = module_text(mass_source, rnea_source)
-    if name in _loaded:
-        return _loaded[name]
+    module = load_generated_module(f"plant._generated_{name}", text)
+    return None if module is None else module.step
+
+
+def load_generated_module(module_name: str, text: str) -> ModuleType | None:
+    """The module of source ``text``, written to ``cache_dir()`` and imported as ``module_name`` (once per process),
+    or ``None`` if the file cannot be written (logged at INFO). The file is named by the last part of
+    ``module_name`` without its ``_generated_`` prefix (``plant._generated_rrr_<hash>``: ``rrr_<hash>.py``).
+
+    The file's name must change with its text (a hash in ``module_name``): numba's cache beside it is keyed by the
+    file. A file that is there with the same text is reused; another text replaces it atomically.
+    """
+    if module_name in _loaded:
+        return _loaded[module_name]
     folder = cache_dir()
-    path = folder / f"{name}.py"
+    path = folder / f"{module_name.rpartition('.')[2].removeprefix('_generated_')}.py"
     try:
         if not path.is_file() or path.read_text() != text:
             folder.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
+            fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.stem}.", suffix=".tmp")
             with os.fdopen(fd, "w") as out:
                 out.write(text)
             os.replace(tmp, path)  # atomic: a process reading it sees all of it or none
     except OSError as exc:
-        logger.info("no compiled RRR step: cannot write %s (%s); the float path runs", path, exc)
+        logger.info("no generated kernel module: cannot write %s (%s); the float path runs", path, exc)
         return None
-    module_name = f"plant._generated_{name}"
     spec = importlib.util.spec_from_file_location(module_name, path)
     if spec is None or spec.loader is None:
         return None
     module = importlib.util.module_from_spec(spec)
     sys.modules[module_name] = module
     spec.loader.exec_module(module)
-    _loaded[name] = module.step
-    return module.step
+    _loaded[module_name] = module
+    return module

@@ -320,7 +320,7 @@ def _run(monkeypatch: pytest.MonkeyPatch, name: str, quiet: bool | str, seconds:
     return result, sum(counted[0] for counted in counters)
 
 
-@pytest.mark.parametrize("name", ["rehab3", "delta", "rehab3-impedance"])
+@pytest.mark.parametrize("name", ["rehab3", "delta", "rrr", "rehab3-impedance"])
 def test_a_scenario_run_with_quiet_ticks_gives_the_same_frames_and_samples(monkeypatch: pytest.MonkeyPatch, name: str) -> None:
     seconds = 0.15
     plain, none = _run(monkeypatch, name, False, seconds)
@@ -344,6 +344,38 @@ def test_the_quiet_loops_python_source_gives_the_same_run(monkeypatch: pytest.Mo
     assert quiet_ticks > 0
     assert python.frames == plain.frames
     np.testing.assert_array_equal(python.q_true, plain.q_true)
+
+
+def test_the_generated_loop_is_the_hand_written_one_around_another_step() -> None:
+    # hil.quiet_loops writes the RRR arm's loop: the body of rehab_quiet_ticks, plant_step for its plant's step.
+    import inspect
+    import re
+
+    from hil.quiet_loops import LOOP_TEMPLATE
+
+    def body(source: str) -> list[str]:
+        lines = source.splitlines()
+        start = next(i for i, line in enumerate(lines) if line.strip().startswith('"""Up to'))
+        return [line.strip() for line in lines[start + 1 :] if line.strip()]
+
+    written = body(inspect.getsource(getattr(ck.rehab_quiet_ticks, "py_func", ck.rehab_quiet_ticks)))
+    generated = body(LOOP_TEMPLATE.split("def quiet_ticks", 1)[1])
+    assert [re.sub(r"\brehab_midpoint_step\b", "plant_step", line) for line in written] == generated
+
+
+def test_the_rrr_arm_gets_a_generated_loop_and_other_steps_none() -> None:
+    from hil.quiet_loops import quiet_loop_for
+    from hil.scenario.build import build_machine
+    from plant import kernels
+
+    cosim = build_machine(load_scenario("rrr")).cosim
+    plan = cosim._make_quiet_plan()
+    assert bool(plan) is JIT_ENABLED
+    if plan:
+        assert plan[0].__module__.startswith("hil._generated_quiet_")
+        assert quiet_loop_for(cosim.plant._midpoint_kernel[0]) is plan[0]  # loaded once per process
+    assert quiet_loop_for(kernels.rehab_midpoint_step) is None  # hand-written loops serve the hand-written steps
+    assert quiet_loop_for(lambda *args: None) is None
 
 
 def test_quiet_ticks_are_on_by_default_only_where_the_kernels_compile() -> None:
