@@ -286,6 +286,11 @@ class CoupledPlant(Plant):
         offer_terms = getattr(plant, "mass_and_bias_kernel", None)
         if callable(offer_terms) and n == 3:
             self._terms_kernel = offer_terms()
+        if self._terms_kernel is not None:
+            # Loaded now (from numba's cache, some milliseconds), not in a host's first cycle: a real-time host would
+            # miss its first SYNC slots. The kernel reports a failed check in its status; the result is not used.
+            fn, params = self._terms_kernel
+            fn(params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._reflected_rows: tuple[tuple[float, ...], ...] = tuple(tuple(row) for row in self._reflected.tolist())
 
     @property

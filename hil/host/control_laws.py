@@ -437,6 +437,11 @@ class _TaskTermsFloats:
             getattr(cls, name, None) is getattr(owner, name, None) for name in ("dynamics_terms", "jacobian_dot")
         ):
             self._one_pass = target.task_terms_floats
+            home = getattr(target, "home_configuration", None)
+            if callable(home):
+                # Its compiled pass loaded now (from numba's cache, some milliseconds), not in a host's first cycle,
+                # where a real-time host would miss SYNC slots: one evaluation at the plant's home, not used.
+                self._one_pass(np.asarray(home(), dtype=float), np.zeros(3))
 
     def terms(self, q: Array, qd: Array) -> tuple[list[list[float]], list[float], list[list[float]], list[float]]:
         """``(M, c + g, J, X)``: rows of ``M`` and ``J``, the vectors ``c + g`` and ``X``."""
