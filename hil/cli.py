@@ -8,6 +8,7 @@ propagates with its traceback.
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import sys
 import threading
@@ -424,6 +425,7 @@ def _emulate(args: argparse.Namespace) -> int:
             bus = open_bus(attach)
         except Exception as exc:  # python-can raises CanError, OSError or interface-specific errors
             raise _UsageError(f"cannot open bus {attach}: {exc}") from None
+        freezing = False
         try:
             if scenario is None:
                 # The free drives' compiled quiet ticks load once per process (about a second, hil.free_quiet): before
@@ -435,6 +437,15 @@ def _emulate(args: argparse.Namespace) -> int:
                     group.wait_ready()
             node_text = ",".join(str(n) for n in nodes)
             what = f"scenario {scenario.name} ({args.time_mode})" if scenario is not None else "free shafts"
+            # Everything made so far (the modules, numba's compiled kernels, the drives) lives as long as the loop: kept
+            # out of the garbage collector's passes while it runs, which would otherwise walk it all in the middle of
+            # the paced loop (about 3x fewer overruns in bench/realtime_remote.py). Before saying "emulating" (the
+            # collection takes tens of milliseconds); the command's own choice, undone when the loop ends (and left to
+            # a caller that froze objects itself); hil.serve, a library, leaves the collector alone.
+            freezing = gc.get_freeze_count() == 0
+            if freezing:
+                gc.collect()
+                gc.freeze()
             print(f"{PROG}: emulating node(s) {node_text} on {where}, {what}; Ctrl-C to stop", flush=True)
             if scenario is not None:
                 from .scenario.commands import emulate as emulate_scenario
@@ -454,6 +465,8 @@ def _emulate(args: argparse.Namespace) -> int:
             else:
                 stats = run_realtime(bus, drives, duration_s=args.duration, batch_us=args.batch_us or 1000)
         finally:
+            if freezing:
+                gc.unfreeze()
             bus.shutdown()
     finally:
         if server is not None:

@@ -206,3 +206,20 @@ def test_the_main_cli_dispatches_commission(capsys: pytest.CaptureFixture[str]) 
     err = capsys.readouterr().err
     assert code == 2 and "refusing to command motion" in err and "--allow-real-bus" in err
     assert main(["commission"]) == 2  # a sub-command is required
+
+
+def test_emulate_keeps_what_it_built_out_of_the_collector_while_the_loop_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    import gc
+
+    seen: list[int] = []
+    real = hil.cli.run_realtime
+
+    def watching(*args, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(gc.get_freeze_count())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(hil.cli, "run_realtime", watching)
+    assert gc.get_freeze_count() == 0
+    assert main(["emulate", "--nodes", "1", "--bus", "virtual:gc-freeze", "--duration", "0.02"]) == 0
+    assert seen and seen[0] > 1000  # the modules, the kernels and the drive, frozen before the loop
+    assert gc.get_freeze_count() == 0  # and given back to the collector when it ends
