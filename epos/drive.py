@@ -827,9 +827,10 @@ class EposDrive:
 
         A quiet tick is one in which what arrives leaves nothing to do but send what it made at once (a
         synchronous RxPDO is latched, another node's PDO ignored, a SYNC's TxPDOs sampled), the state machine and
-        the protocol services have nothing due, and no 1 kHz task runs before its end (a stretch may end at a whole millisecond, whose 1 kHz tasks follow its current
-        loop: :meth:`end_quiet_ticks` runs them): only the 10 kHz current loop works, on a demand that
-        stays constant (or, with the power stage off, the winding stays open). Such ticks are run elsewhere for
+        the protocol services have nothing due, and no 1 kHz task runs before its end (a stretch may end at a
+        whole millisecond, whose 1 kHz tasks follow its current loop: :meth:`end_quiet_ticks` runs them): only
+        the 10 kHz current loop works, on a demand that stays constant (or, with the power stage off, the winding
+        stays open). Such ticks are run elsewhere for
         several drives at once: for external-shaft drives by :class:`hil.cosim.CoSimulation` with the plant, for
         free-shaft drives by :class:`hil.free_quiet.FreeQuietGroup` (the motor's own :meth:`DcMotor.step
         <epos.motor.DcMotor.step>` and end stops), each in one compiled call whose arithmetic repeats

@@ -823,8 +823,8 @@ class CoSimulation:
         #: ``False`` to force it (set before the first tick; the tests compare both ways).
         self.quiet_ticks: bool | None = None
         #: The frames the drives made at the last tick of a quiet stretch (a SYNC's TxPDOs, in a stretch of one
-        #: tick; the 1 kHz tasks' and services', at a whole millisecond), as ``(node_id, frame)`` in the drives' order (:meth:`run_quiet_ticks`); the scheduler sends them as that
-        #: tick's and empties the list.
+        #: tick; the 1 kHz tasks' and services', at a whole millisecond), as ``(node_id, frame)`` in the drives'
+        #: order (:meth:`run_quiet_ticks`); the scheduler sends them as that tick's and empties the list.
         self.last_tick_frames: list[tuple[int, CanFrame]] = []
         self._quiet_rows: list[Any] = []
         # Built (and compiled, or loaded from numba's cache) now, not at the first quiet tick: a real-time run

@@ -85,9 +85,13 @@ def _consumed(machine: object) -> tuple[object, ...]:
 
 
 @pytest.mark.parametrize("state", STATES)
-@pytest.mark.parametrize("writes", ((), *((cw,) for cw in HOST_CONTROLWORDS), (0x0000, FAULT_RESET_CW), (0x000F, 0x000F)))
+@pytest.mark.parametrize(
+    "writes", ((), *((cw,) for cw in HOST_CONTROLWORDS), (0x0000, FAULT_RESET_CW), (0x000F, 0x000F))
+)
 @pytest.mark.parametrize("ticks", (1, 3, MEASURE_INIT_US // TICK_US + 1))
-def test_settled_through_then_take_time_equals_advancing_at_each_tick(state: S, writes: tuple[int, ...], ticks: int) -> None:
+def test_settled_through_then_take_time_equals_advancing_at_each_tick(
+    state: S, writes: tuple[int, ...], ticks: int
+) -> None:
     rig = reach(state)
     for controlword in writes:
         rig.machine.write_controlword(controlword)

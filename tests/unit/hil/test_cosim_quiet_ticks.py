@@ -272,7 +272,8 @@ def test_a_sync_whose_txpdos_go_out_runs_as_one_quiet_tick(fn, at_ms: bool) -> N
             drive.advance(now + 800)  # up to the millisecond's tick, whose 1 kHz tasks then follow the SYNC's TxPDOs
         now += 900
     for drive in (quiet, ordinary):
-        drive.receive(CanFrame(0x201, bytes([0x0F, 0x00, 0xE8, 0x03]), timestamp_us=now - 100))  # Enable Operation again, 1 A
+        # Enable Operation again and 1 A: the RxPDO a cyclic host sends every cycle.
+        drive.receive(CanFrame(0x201, bytes([0x0F, 0x00, 0xE8, 0x03]), timestamp_us=now - 100))
         drive.advance(now)  # the RxPDO is latched for the next SYNC
         drive.set_shaft_state(0.25, 3.0)
         drive.receive(CanFrame(0x080, b"", timestamp_us=now + 100))
@@ -285,7 +286,8 @@ def test_a_sync_whose_txpdos_go_out_runs_as_one_quiet_tick(fn, at_ms: bool) -> N
     frames = quiet.end_quiet_ticks(now, 1, out)
     expected = ordinary.advance_to_port(now) + ordinary.finish_tick()
     assert [f.can_id for f in expected][:2] == [0x181, 0x281]  # the synchronous TxPDOs first
-    assert [(f.can_id, f.data, f.timestamp_us) for f in frames] == [(f.can_id, f.data, f.timestamp_us) for f in expected]
+    fields = [(f.can_id, f.data, f.timestamp_us) for f in expected]
+    assert [(f.can_id, f.data, f.timestamp_us) for f in frames] == fields
     assert (quiet.motor.current_a, quiet.current_controller.integrator_v, quiet.current_demand_a) == (
         ordinary.motor.current_a, ordinary.current_controller.integrator_v, ordinary.current_demand_a,
     )  # fmt: skip

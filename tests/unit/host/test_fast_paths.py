@@ -235,7 +235,8 @@ def test_pdo_values_writer_writes_what_write_values_writes(layout, data: st.Data
         for index, value in zip(indices, values):
             by_raw[index].raw = value
 
-    for action in (lambda: PdoValues(by_values).write_values(tuple(zip(indices, values))), lambda: writer(values), by_raw_values):
+    by_write_values = lambda: PdoValues(by_values).write_values(tuple(zip(indices, values)))  # noqa: E731
+    for action in (by_write_values, lambda: writer(values), by_raw_values):
         try:
             action()
             outcomes.append(None)
