@@ -1194,18 +1194,6 @@ _Put = Callable[[bytearray, Sequence[int | float]], bool]
 _FLOAT32_MAX: Final = struct.unpack("<f", b"\xff\xff\x7f\x7f")[0]
 
 
-def _type_range(packer: struct.Struct) -> tuple[float, float]:
-    """The values a one-field struct of a numeric type packs (a float: the finite ones of its width)."""
-    code = packer.format[-1]
-    if code in "fd":
-        largest = _FLOAT32_MAX if code == "f" else sys.float_info.max
-        return -largest, largest
-    bits = 8 * packer.size
-    if code.islower():  # a signed integer
-        return -(1 << (bits - 1)), (1 << (bits - 1)) - 1
-    return 0, (1 << bits) - 1
-
-
 class PdoValues:
     """The values one canopen ``PdoMap`` maps, read from its data in one go or written into it in place.
 
@@ -1278,7 +1266,11 @@ class PdoValues:
             if first:
                 # The object's min/max within what its type holds: a value outside the type goes through .raw too,
                 # which raises canopen's error (a struct refusing it would have cleared the field first).
-                type_low, type_high = _type_range(packer)
+                type_range: tuple[float, float] | None = _integer_range(od)
+                if type_range is None:  # REAL32 / REAL64: the finite values of their width
+                    largest = _FLOAT32_MAX if packer.size == 4 else sys.float_info.max
+                    type_range = (-largest, largest)
+                type_low, type_high = type_range
                 low = type_low if od.min is None else max(od.min, type_low)
                 high = type_high if od.max is None else min(od.max, type_high)
                 writers[var.index] = (packer, var.offset // 8, low, high, od.data_type in datatypes.FLOAT_TYPES)

@@ -16,6 +16,8 @@ from hil.host.lockstep import LockstepNetwork
 from hil.log_limit import DEFAULT_LOG_LIMIT
 from hil.scheduler import Scheduler
 
+from ..hil.test_log_limit import kept_after  # the trimming rule, counted append by append
+
 NODES = (1, 2, 3)
 CYCLES = 40
 CYCLE_US = 1000
@@ -59,16 +61,6 @@ def run(network: LockstepNetwork, *, check_bound: int | None = None) -> Lockstep
     network.run_until(start_us + CYCLES * CYCLE_US)
     check()
     return network
-
-
-def kept_after(appended: int, limit: int) -> int:
-    """How many frames the trimming rule leaves after ``appended`` single appends."""
-    held = 0
-    for _ in range(appended):
-        held += 1
-        if held > 2 * limit:
-            held = limit
-    return held
 
 
 def signature(frames: list[CanFrame]) -> list[tuple[int, bytes, int | None]]:
