@@ -1009,6 +1009,35 @@ class EposDrive:
         self._quiet_key = key
         self._quiet_buffer = row if buffer else None
 
+    def latches_only(self, frame: CanFrame) -> bool:
+        """Whether taking ``frame`` in would only count it as ignored or latch it for the next SYNC.
+
+        Such a frame may reach the drive in the middle of a stretch of quiet ticks (:meth:`begin_quiet_ticks`):
+        taking it in at any of the stretch's ticks, or at its last (:meth:`end_quiet_ticks` does, before that
+        tick's 1 kHz tasks), comes to the same: nothing in the stretch reads what it changes (the count of
+        ignored frames, an RxPDO's buffer that the next SYNC applies). True for another node's PDO and every
+        frame this drive does not look at, a synchronous RxPDO of full length (:meth:`PdoService.latches_only
+        <epos.cia301.pdo.PdoService.latches_only>`), a SYNC outside NMT Operational or with more than one byte,
+        and any frame but NMT in NMT Stopped; False for the rest (NMT, error control, SDO, a SYNC that triggers
+        TxPDOs, an asynchronous RxPDO). A pure query, in the drive's present state (as :meth:`_dispatch` would
+        judge it now; a quiet stretch changes none of what it looks at).
+        """
+        if frame.extended or frame.error:
+            return True
+        can_id = frame.can_id
+        if can_id not in self._wanted_ids():
+            return True
+        if can_id in self._control_ids:
+            return False
+        state = self.nmt.state
+        if state is _NMT_STOPPED:
+            return True
+        if can_id == self._sync_id() and not frame.rtr:
+            return len(frame.data) > 1 or state is not _NMT_OPERATIONAL
+        if state is _NMT_OPERATIONAL and can_id in self.pdo.can_ids:
+            return self.pdo.latches_only(frame)
+        return True
+
     def end_quiet_ticks(self, now_us: int, ticks: int, row: Sequence[float]) -> list[CanFrame]:
         """Take back the state of ``ticks`` quiet ticks run from ``now_us`` on (:meth:`begin_quiet_ticks`).
 
@@ -1024,6 +1053,9 @@ class EposDrive:
         angle and speed in it are, for an external shaft, those the external model set after the last tick (as
         :meth:`set_shaft_state` would), for the free shaft those its own steps reached; a free shaft's
         ``torque_nm`` column holds the value it was given (the free motor step does not use it).
+
+        Frames received during the stretch (a caller that hands over, between the ticks, only frames
+        :meth:`latches_only` accepts) are taken in here if stamped by the last tick, before its 1 kHz tasks.
         """
         if ticks <= 0:
             return []
@@ -1063,6 +1095,17 @@ class EposDrive:
         else:
             power_stage.enabled = False  # the winding open: no current, no torque (as _drive_step)
         self._next_tick_us = last_us + TICK_US
+        if self._inbound:
+            # Frames that reached the drive inside the stretch (hil.scheduler's run_quiet on a timed medium hands
+            # over only those latches_only accepts): counted or latched now, before the last tick's 1 kHz tasks,
+            # which is as good as at their own ticks. Later ones wait for their tick.
+            made: list[CanFrame] = []
+            self._take_inbound(last_us, made)
+            if made:
+                raise RuntimeError(
+                    f"node {self.node_id}: a frame taken in at the end of a quiet stretch made frames: it was not "
+                    "one that latches_only accepts"
+                )
         out = self._dispatched  # the frames the first tick's intake made (a one-tick stretch): first, as there
         if out:
             self._dispatched = []

@@ -729,6 +729,9 @@ class CoSimulation:
     the state is then left at the last good step.
     """
 
+    #: :meth:`run_quiet_ticks` takes a ``segment`` callback (a stretch in parts, frames handed over between them).
+    quiet_ticks_in_parts: Final = True
+
     def __init__(
         self,
         drives: Sequence[ShaftDrive],
@@ -995,7 +998,9 @@ class CoSimulation:
             if produced:
                 produced_at.extend(produced)
 
-    def run_quiet_ticks(self, now_us: int, max_ticks: int) -> int:
+    def run_quiet_ticks(
+        self, now_us: int, max_ticks: int, segment: Callable[[int, int], int] | None = None
+    ) -> int:
         """Run up to ``max_ticks`` quiet ticks from ``now_us`` in one compiled call; return how many ran (maybe 0).
 
         A quiet tick is one in which no drive has more to do with a frame than latch it or send what it made at once
@@ -1010,6 +1015,13 @@ class CoSimulation:
         compiled quiet loop (seed 003's platform, seed 000's Delta), no external force, and :class:`epos.EposDrive`
         drives (the mechanism held or not); it is off when the kernels are not compiled (``EPOS_HIL_NO_JIT``), where
         ticking one by one is faster.
+
+        ``segment(start_us, ticks_left)``, if given, is called once the drives have said how many ticks are quiet,
+        and again after each part of the stretch: it returns how many of the ``ticks_left`` ticks from ``start_us``
+        on the next part may run (0: the stretch ends before ``start_us``). Between the parts the caller may hand
+        the drives frames that :meth:`epos.EposDrive.latches_only` accepts (a timed medium's deliveries,
+        :meth:`hil.scheduler.Scheduler.run_quiet`); the parts run in the same compiled state, so the ticks are the
+        same as in one call. An exception from it ends the stretch after the ticks that ran and propagates.
         """
         plan = self._quiet_plan
         if plan is None or (self.quiet_ticks and not plan):  # forced on after construction: build it now
@@ -1036,9 +1048,23 @@ class CoSimulation:
         pack_state(state, 0, *self._x, *self._theta, *self._omega, *self._alpha)  # n == 3: 15 floats
         if ticks > rec.shape[0]:  # never: a stretch ends at the next whole millisecond at the latest
             return 0
-        ran = int(loop(prm, cpl, maps, state, drv, scratch, rec, ticks, self._clamped, self._step_s, _TICK_S))
-        if ran == 0:
-            return 0
+        recorder = self._recorder
+        width = 4 * n * 8  # bytes a record row
+        error: BaseException | None = None
+        if segment is None:
+            ran = int(loop(prm, cpl, maps, state, drv, scratch, rec, ticks, self._clamped, self._step_s, _TICK_S))
+            if ran == 0:
+                return 0
+            torques = rec_bytes[(ran - 1) * width + 2 * n * 8 : (ran - 1) * width + 3 * n * 8]
+            if recorder is not None:  # _Recorder.extend, without its checks (the rows are C-contiguous float64)
+                recorder._times.extend(range(now_us + TICK_US, now_us + (ran + 1) * TICK_US, TICK_US))
+                recorder._rows.frombytes(rec_bytes[: ran * width])
+        else:
+            ran, torques, error = self._run_quiet_parts(now_us, ticks, segment)
+            if ran == 0:
+                if error is not None:
+                    raise error
+                return 0
         made = self.last_tick_frames
         for drive, row in zip(self.drives, rows):  # the rows the loop left its results in
             frames = drive.end_quiet_ticks(now_us, ran, row)  # type: ignore[attr-defined]
@@ -1049,14 +1075,42 @@ class CoSimulation:
         self._theta = values[6:9]
         self._omega = values[9:12]
         self._alpha = values[12:15]
-        width = 4 * n * 8  # bytes a record row
-        self._motor_torque = list(unpack_torques(rec_bytes, (ran - 1) * width + 2 * n * 8))
-        recorder = self._recorder
-        if recorder is not None:  # _Recorder.extend, without its checks (the rows are C-contiguous float64)
-            recorder._times.extend(range(now_us + TICK_US, now_us + (ran + 1) * TICK_US, TICK_US))
-            recorder._rows.frombytes(rec_bytes[: ran * width])
+        self._motor_torque = list(unpack_torques(torques, 0))
         self._next_tick_us = now_us + ran * TICK_US
+        if error is not None:
+            raise error
         return ran
+
+    def _run_quiet_parts(
+        self, now_us: int, ticks: int, segment: Callable[[int, int], int]
+    ) -> tuple[int, bytes, BaseException | None]:
+        """The compiled loop of :meth:`run_quiet_ticks` in the parts ``segment`` allows, recorded: the ticks run, the
+        last one's motor torques (the bytes of its record row's columns), and the exception ``segment`` raised."""
+        loop, prm, cpl, maps, state, drv, scratch = self._quiet_plan
+        rec, rec_bytes = self._quiet_buffers[1:3]
+        n = self._n
+        width = 4 * n * 8  # bytes a record row
+        recorder = self._recorder
+        clamped, step_s = self._clamped, self._step_s
+        ran = 0
+        torques = b""
+        try:
+            part = segment(now_us, ticks)
+            while part > 0:
+                start_us = now_us + ran * TICK_US
+                got = int(loop(prm, cpl, maps, state, drv, scratch, rec, part, clamped, step_s, _TICK_S))
+                if got:
+                    torques = bytes(rec_bytes[(got - 1) * width + 2 * n * 8 : (got - 1) * width + 3 * n * 8])
+                    if recorder is not None:
+                        recorder._times.extend(range(start_us + TICK_US, start_us + (got + 1) * TICK_US, TICK_US))
+                        recorder._rows.frombytes(rec_bytes[: got * width])
+                    ran += got
+                if got < part or ran >= ticks:
+                    break
+                part = segment(now_us + ran * TICK_US, ticks - ran)
+        except BaseException as exc:  # the ticks that ran are taken back all the same
+            return ran, torques, exc
+        return ran, torques, None
 
     def _make_quiet_plan(self) -> tuple[Any, ...] | tuple[()]:
         """The compiled quiet loop and its buffers, or ``()`` where :meth:`run_quiet_ticks` does not apply."""

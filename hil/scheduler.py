@@ -296,6 +296,12 @@ class Scheduler:
         # Each drive's node ID and receive, taken once (a delivery calls them for every frame and drive).
         self._node_ids = tuple(drive.node_id for drive in self.drives)
         self._receivers = tuple(drive.receive for drive in self.drives)
+        # Each drive's latches_only (a co-simulation port's drive's), for stretches that run through deliveries
+        # (run_quiet on a timed medium); None if a drive has none.
+        checks = [getattr(getattr(drive, "drive", drive), "latches_only", None) for drive in self.drives]
+        self._latch_checks: tuple[Callable[[CanFrame], bool], ...] | None = (
+            tuple(checks) if all(callable(check) for check in checks) else None  # type: ignore[arg-type]
+        )
 
     @property
     def now_us(self) -> int:
@@ -411,32 +417,53 @@ class Scheduler:
 
     def _step_timed(self, medium: Medium) -> None:
         t_us = self._now_us
-        drives = self.drives
         # (a) deliver: enqueue what came from outside, then hand out what the medium finished by t.
         inbox = self._inbox
         while inbox:
             frame, origin = inbox.popleft()
             medium.enqueue(_stamped(frame, t_us), origin, t_us)
-        for delivery in medium.advance(t_us):
+        deliveries = medium.advance(t_us)
+        if deliveries:
+            self._hand_out(deliveries)
+        # (b) advance in node-ID order; (c) enqueue in the order produced.
+        self._enqueue(medium, self._advance_drives(t_us), t_us)
+        self._ticks += 1
+        self._now_us = t_us + self.tick_us
+
+    def _hand_out(self, deliveries: list[Delivery]) -> None:
+        """Step (a)'s second half with a timed medium: each delivery to the monitor, the drives and the sink."""
+        monitor = self.monitor
+        node_ids = self._node_ids
+        for delivery in deliveries:
             frame = delivery.frame
             offline = delivery.offline
             origin = delivery.sender
-            if self.monitor is not None:
-                self.monitor(frame)
-            for drive in drives:
-                node_id = drive.node_id
+            if monitor is not None:
+                monitor(frame)
+            for node_id, receive in zip(node_ids, self._receivers):
                 if node_id != origin and node_id not in offline:
-                    drive.receive(frame)
+                    receive(frame)
             if frame.error:
                 continue
             if isinstance(origin, str):  # from outside: the sender is the host side
                 self._frames_in += 1
             elif self.sink is not None and HOST not in offline:
                 self.sink(frame)
-        # (b) advance in node-ID order; (c) enqueue in the order produced.
-        self._enqueue(medium, self._advance_drives(t_us), t_us)
-        self._ticks += 1
-        self._now_us = t_us + self.tick_us
+
+    def _latches_only(self, deliveries: list[Delivery]) -> bool:
+        """Whether every drive that a delivery reaches would only count or latch it (``EposDrive.latches_only``)."""
+        checks = self._latch_checks
+        if checks is None:
+            return not deliveries
+        node_ids = self._node_ids
+        for delivery in deliveries:
+            frame = delivery.frame
+            origin = delivery.sender
+            offline = delivery.offline
+            for node_id, latches_only in zip(node_ids, checks):
+                if node_id != origin and node_id not in offline and not latches_only(frame):
+                    return False
+        return True
 
     def run_until(self, t_us: int) -> None:
         """Run ticks until ``now_us == t_us`` (lockstep: as fast as possible).
@@ -462,11 +489,11 @@ class Scheduler:
             if wait_ready is not None:
                 wait_ready()
         while self._now_us < target:
-            if quiet and self.run_quiet((target - self._now_us) // self.tick_us):
+            if quiet and self.run_quiet((target - self._now_us) // self.tick_us, through_deliveries=True):
                 continue
             self.step()
 
-    def run_quiet(self, max_ticks: int) -> int:
+    def run_quiet(self, max_ticks: int, *, through_deliveries: bool = False, settle_mark: int | None = None) -> int:
         """Run up to ``max_ticks`` ticks at once if nothing is on the bus and the drives have nothing to do.
 
         For a scheduler on the ports of one :class:`~hil.cosim.CoSimulation`, or on :class:`epos.EposDrive` drives
@@ -478,6 +505,17 @@ class Scheduler:
         calls it by itself (waiting first, once, for the free drives' kernel to load); so does the real-time loop
         (:mod:`hil.serve`), which does not wait: until the kernel is loaded this returns 0.
 
+        ``through_deliveries`` (a timed medium and a co-simulation's ports; :meth:`run_until` asks for it): the
+        stretch may also run while frames are on the bus, through the ticks that deliver them, as long as every
+        drive they reach would only count or latch them (:meth:`epos.EposDrive.latches_only`: others' PDOs,
+        synchronous RxPDOs). The stretch runs in parts from one delivery to the next; each tick's deliveries are
+        handed out before its part, as :meth:`step` hands them out (monitor, drives, sink), and the drives take
+        them in at the stretch's end. A delivery that a drive would do more with ends the stretch before its tick,
+        which is then run here, as a stretch of one tick or the ordinary way (as is the first tick, if it is not
+        quiet). With ``settle_mark``
+        (from :meth:`mark`) the stretch ends with the tick after which :meth:`settled` turns true, so that a caller
+        waiting for it sees it at the same tick as stepping one by one.
+
         Returns
         -------
         int
@@ -488,6 +526,8 @@ class Scheduler:
         if group is None or max_ticks <= 0:
             return 0
         medium = self.medium
+        if medium is not None and through_deliveries and getattr(group, "quiet_ticks_in_parts", False):
+            return self._run_quiet_through(group, medium, max_ticks, settle_mark)
         if medium is None and (self._inbox or self._echo):
             # Frames to deliver at this tick: delivered first (step a), then the drives say whether the tick is
             # quiet all the same (frames that only latch, such as synchronous RxPDOs, or others' PDOs a drive
@@ -520,6 +560,82 @@ class Scheduler:
             self._send_made(made, last_us)
         self._ticks += ran
         self._now_us = last_us + self.tick_us
+        return ran
+
+    def _run_quiet_through(self, group: Any, medium: Medium, max_ticks: int, settle_mark: int | None) -> int:
+        """:meth:`run_quiet` through deliveries (``through_deliveries``), on a timed medium."""
+        t_us = self._now_us
+        tick_us = self.tick_us
+        # (a) of the first tick, as step: what came from outside onto the medium, then what it has finished handed out.
+        inbox = self._inbox
+        while inbox:
+            frame, origin = inbox.popleft()
+            medium.enqueue(_stamped(frame, t_us), origin, t_us)
+        deliveries = medium.advance(t_us)
+        if deliveries:
+            self._hand_out(deliveries)
+        idle_until = getattr(medium, "idle_until_us", None)
+        # The part that ends the stretch is given when the waiting caller's frames have all left the medium.
+        last_part = settle_mark is not None and self.settled(settle_mark)
+        ordinary_us: int | None = None  # a tick whose deliveries a drive does more with: run here after the stretch
+
+        def ticks_to_delivery(start_us: int, ticks_left: int) -> int:
+            # Up to the next tick that delivers anything (deliveries end at their end of frame: the first tick at or
+            # after it hands them out).
+            horizon = idle_until() if callable(idle_until) else start_us
+            if horizon is None:
+                return ticks_left
+            return max(1, min(ticks_left, (horizon // tick_us + 1) * tick_us - start_us) // tick_us)
+
+        def segment(start_us: int, ticks_left: int) -> int:
+            nonlocal last_part, ordinary_us
+            if start_us != t_us:  # a later part: its first tick's deliveries first, as step (a) hands them out
+                if last_part:
+                    return 0
+                deliveries = medium.advance(start_us)
+                passive = self._latches_only(deliveries)
+                self._now_us = start_us  # for what the monitor and the sink call
+                if deliveries:
+                    self._hand_out(deliveries)
+                if not passive:
+                    ordinary_us = start_us
+                    return 0
+                last_part = settle_mark is not None and self.settled(settle_mark)
+            if last_part:
+                return 1
+            return ticks_to_delivery(start_us, ticks_left)
+
+        try:
+            ran = int(group.run_quiet_ticks(t_us, max_ticks, segment))
+        except BaseException:
+            ran = (group.now_us - t_us) // tick_us  # the ticks that ran before the exception
+            self._ticks += ran
+            self._now_us = t_us + ran * tick_us
+            raise
+        if not ran:  # the first tick is not quiet: its (b) and (c), its deliveries handed out above
+            self._now_us = t_us
+            self._enqueue(medium, self._advance_drives(t_us), t_us)
+            self._ticks += 1
+            self._now_us = t_us + tick_us
+            return 1
+        last_us = t_us + (ran - 1) * tick_us
+        made = getattr(group, "last_tick_frames", None)
+        if made:  # the frames of the stretch's last tick (its intake's, or its 1 kHz tasks'): step (c)
+            group.last_tick_frames = []
+            self._send_made(made, last_us)
+        if ordinary_us is not None:
+            # That tick, its deliveries handed out: a stretch of its own, one tick long (what the frames did may turn
+            # settled() true at its end), or the ordinary way.
+            if group.run_quiet_ticks(ordinary_us, 1):
+                made = group.last_tick_frames
+                if made:
+                    group.last_tick_frames = []
+                    self._send_made(made, ordinary_us)
+            else:
+                self._enqueue(medium, self._advance_drives(ordinary_us), ordinary_us)
+            ran += 1
+        self._ticks += ran
+        self._now_us = t_us + ran * tick_us
         return ran
 
     def _send_made(self, made: list[tuple[int, CanFrame]], t_us: int) -> None:

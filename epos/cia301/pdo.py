@@ -495,6 +495,26 @@ class PdoService:
         elif tpdo.rtr_allowed:
             self._latched.append(_RtrRequest(tpdo.number))
 
+    def latches_only(self, frame: CanFrame) -> bool:
+        """Whether :meth:`receive` would do no more with ``frame`` than drop it or latch it for the next SYNC.
+
+        True for a synchronous RxPDO of full length, a frame dropped outside NMT Operational, a remote request
+        for an RxPDO or for a TxPDO that forbids it, and a frame on no PDO's COB-ID; False for what leaves work
+        for :meth:`advance` (an asynchronous RxPDO, a short one, another node on our TxPDO's COB-ID, an allowed
+        remote request). A pure query, in the service's present state.
+        """
+        if frame.extended or frame.error:
+            return True
+        source = self._nmt_state_source
+        if (source() is not _OPERATIONAL) if source is not None else not self._operational:
+            return True
+        can_id = frame.can_id
+        rx = self._rx_by_id.get(can_id)
+        if rx is not None:
+            return frame.rtr or (rx[2] and len(frame.data) >= rx[1])
+        tpdo = self._tpdo_by_id.get(can_id)
+        return tpdo is None or (frame.rtr and not tpdo.rtr_allowed)
+
     # -- work -------------------------------------------------------------------------------
 
     def on_sync(self, now_us: int) -> list[CanFrame]:

@@ -218,9 +218,12 @@ class LockstepNetwork(canopen.Network):
                         f"{frame.can_id:03X} at t = {start_us} us: frames queued before t = {scheduler.now_us} us "
                         "are still on their way (a drive sending at every tick? a saturated bus?)"
                     )
-                # Ticks in which nothing reaches a drive run at once (a co-simulation's compiled quiet ticks);
-                # they end before the next delivery, so the loop sees every change of settled().
-                if not scheduler.run_quiet((limit_us - scheduler.now_us) // scheduler.tick_us):
+                # Quiet ticks run at once (a co-simulation's compiled ones), also through deliveries the drives only
+                # count or latch; a stretch ends with the tick after which settled(mark) turns true, so the loop sees
+                # it at the same tick as stepping one by one.
+                if not scheduler.run_quiet(
+                    (limit_us - scheduler.now_us) // scheduler.tick_us, through_deliveries=True, settle_mark=mark
+                ):
                     scheduler.step()
             mark = scheduler.mark()
         if scheduler.now_us < start_us + self.response_time_us:

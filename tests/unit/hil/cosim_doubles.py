@@ -143,8 +143,8 @@ def count_quiet_ticks(group: object) -> list[int]:
     counted = [0]
     inner = group.run_quiet_ticks  # type: ignore[attr-defined]
 
-    def counting(now_us: int, max_ticks: int) -> int:
-        ran = inner(now_us, max_ticks)
+    def counting(now_us: int, max_ticks: int, *segment: object) -> int:  # a co-simulation's may take a segment
+        ran = inner(now_us, max_ticks, *segment)
         counted[0] += ran
         return int(ran)
 

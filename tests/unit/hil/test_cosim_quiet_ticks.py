@@ -314,8 +314,8 @@ def _run(monkeypatch: pytest.MonkeyPatch, name: str, quiet: bool | str, seconds:
         return machine
 
     monkeypatch.setattr(scenario_run, "build_machine", patched)
-    # A 2 ms cycle leaves the bus idle for about 1.3 ms of each (at 1 ms it is busy 0.9 ms of 1, and a tick that
-    # delivers a frame is never quiet): most ticks can run compiled.
+    # A 2 ms cycle leaves the bus idle for about 1.3 ms of each: stretches with and without deliveries in them
+    # (the 1 ms cycle, busy for 0.9 ms of each, is in test_quiet_through_deliveries.py).
     result = scenario_run.run_lockstep(load_scenario(name, ["host.period_us=2000"]), duration_s=seconds)
     monkeypatch.setattr(scenario_run, "build_machine", build)
     assert result.error is None, result.error
