@@ -158,16 +158,24 @@ def _csv(result: RunResult) -> str:
     if result.patient_force_n is not None:
         for j, axis in enumerate(_AXES):
             columns.append((f"patient_f{axis}_n", result.patient_force_n[:, j]))
+    # A cell: an integer as its digits, anything else as its float's repr (the shortest that reads back). Each
+    # column is made Python numbers once (``tolist``: the same values), not cell by cell.
+    cells = [list(map(str if _is_integer(values) else repr, _as_list(values, n))) for _, values in columns]
     lines = [",".join(name for name, _ in columns)]
-    for k in range(n):
-        lines.append(",".join(_cell(values[k]) for _, values in columns))
+    lines.extend(map(",".join, zip(*cells)))
     return "\n".join(lines) + "\n"
 
 
-def _cell(value: Any) -> str:
-    if isinstance(value, (np.integer, int)):
-        return str(int(value))
-    return repr(float(value))
+def _is_integer(values: Any) -> bool:
+    """Whether a column's cells are integers (an integer array: NumPy's integers, Python's once listed)."""
+    return isinstance(values, np.ndarray) and values.dtype.kind in "iu"
+
+
+def _as_list(values: Any, n: int) -> list[Any]:
+    """The first ``n`` cells of a column as Python ints (an integer column) or floats (any other)."""
+    if isinstance(values, np.ndarray) and values.dtype.kind in "iuf":
+        return values[:n].tolist()  # type: ignore[no-any-return]
+    return [int(v) if isinstance(v, (np.integer, int)) else float(v) for v in list(values)[:n]]
 
 
 # -- plots -------------------------------------------------------------------------------------------------------------
