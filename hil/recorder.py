@@ -2,7 +2,7 @@
 
 A :class:`TraceRecorder` collects every frame that crosses the bus (from the drives and
 from the host) in the order they were put on it. :meth:`TraceRecorder.write` saves them
-through python-can's writers, chosen by suffix: ``.log`` (candump -l format), ``.asc``
+in python-can's formats, chosen by suffix: ``.log`` (candump -l format), ``.asc``
 (Vector ASC), ``.csv``, ``.blf``, ``.trc``; the files replay with ``python -m can.player``
 and parse back with ``can.LogReader``. The recorder is a passive listener on the bus, so
 every frame is written as received (Rx), whoever sent it.
@@ -29,20 +29,27 @@ A streamed ``.log`` line is formatted here (:meth:`TraceStream._log_line`) rathe
 much per frame, which came to a tenth of a long lockstep run. The bytes are that writer's
 (``tests/unit/hil/test_recorder_fast_lines.py`` compares them on a random corpus), so a streamed and a written
 trace of the same frames stay identical.
+
+An ``.asc`` trace, streamed or written by :func:`write_trace`, is formatted here too (:class:`_AscLines`), for
+the same reason: python-can's ``ASCWriter`` and the message per frame took about 4 s of the 48 s main job. The
+bytes are that writer's with the deterministic header dates (``tests/unit/hil/test_recorder_fast_asc.py``
+compares them on random corpora). The other suffixes of :func:`write_trace` still go through python-can's
+writers.
 """
 
 from __future__ import annotations
 
 import io
 import os
-import re
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable, Iterator
 from datetime import datetime, timedelta
+from itertools import islice
 from pathlib import Path
 from types import TracebackType
 
 import can
+from can.util import channel2int
 
 from epos.frames import CanFrame
 
@@ -69,6 +76,18 @@ _EXTENDED_KEY = 0x40000000
 
 #: Line heads a stream keeps (every standard identifier fits; extended ones past that are formatted each time).
 _MAX_LOG_HEADS = 4096
+
+#: The ASC header lines python-can's ``ASCWriter`` writes after the ``date`` line.
+_ASC_BASE = "base hex  timestamps absolute\ninternal events logged\n"
+
+#: The event python-can's ``ASCWriter`` writes first in the trigger block, at the first message's time.
+_ASC_START = " 0.000000 Start of measurement\n"
+
+#: The ASC footer, written at the end (:meth:`TraceStream.close`).
+_ASC_FOOTER = "End TriggerBlock\n"
+
+#: Frames :func:`write_trace` formats into one string before handing it to the file (bounded memory, few calls).
+_ASC_BATCH = 4096
 
 
 class TraceRecorder:
@@ -111,7 +130,7 @@ class TraceRecorder:
             self.stream.write(frame)
 
     def write(self, path: str | os.PathLike[str]) -> Path:
-        """Write the trace; the format follows the file suffix (python-can's ``can.Logger``)."""
+        """Write the trace; the format follows the file suffix (see :func:`write_trace`)."""
         return write_trace(self.frames, path, channel=self.channel)
 
     def close(self) -> None:
@@ -160,63 +179,150 @@ def _candump_channel(channel: object) -> str:
 
 
 def _header_stamp(first_us: int) -> str:
-    """The ASC header date of simulation instant ``first_us`` (simulation time 0 is the Unix epoch, local time)."""
+    """The ASC header date of simulation instant ``first_us`` (simulation time 0 is the Unix epoch, local time).
+
+    Both header dates (``date`` and ``Begin Triggerblock``) are this stamp of the first frame's time (of 0 with no
+    frame), not the wall-clock time of writing that python-can's writer puts in ``date``: two runs give
+    identical files, and the file reads back to simulation time, python-can's reader taking the local time zone.
+    The format is python-can's (``ASCWriter._format_header_datetime``).
+    """
     stamp = datetime.fromtimestamp(0) + timedelta(microseconds=first_us)
     return can.ASCWriter._format_header_datetime(can.ASCWriter, stamp)  # type: ignore[arg-type]  # uses only the class format
 
 
-class _LineWriter(io.TextIOBase):
-    """A text sink for python-can's writers that hands each complete line to the OS in one ``os.write``.
+class _AscLines:
+    """The text python-can's ``ASCWriter`` writes for a sequence of frames, with the deterministic header dates.
 
-    ``rewrite`` may replace a complete line before it is written (the ASC header dates).
+    That is, for the messages :func:`~hil.bus.adapter.to_message` makes of the frames, on this channel, the
+    header dates being :func:`_header_stamp` of the first frame's time (of 0 with no frame): call :meth:`first`
+    with the first frame, :meth:`line` with each next one, and end with :data:`_ASC_FOOTER` (or :meth:`empty`
+    when there was no frame). The header is ``date <stamp>``, ``base hex  timestamps absolute`` and ``internal
+    events logged``; the first frame opens the trigger block, ``Begin Triggerblock <stamp>`` and the event
+    `` 0.000000 Start of measurement``, which ``End TriggerBlock`` closes (a trace of no frame has none). Each
+    frame becomes the line ``<seconds> <channel>  <body>\\n``:
+
+    - ``<seconds>`` with 6 decimals and a space before them (the format ``' 9.6f'``): the time since the first frame,
+      or the frame's own time if it is earlier than the first (python-can counts only later ones from it);
+    - ``<channel>`` python-can's ASC channel number: the number that ends the channel name, plus one (interfaces
+      count from 0, ASC channels from 1), or 1 for a name that ends in none (``"sim"``);
+    - ``<body>`` ``ErrorFrame`` for an error frame; else the identifier in upper-case hex (``x`` after it when
+      extended) left-aligned in 15 columns, ``Rx`` in 4 (python-can's messages are received ones), then
+      ``d <dlc> <data>`` for a data frame (the bytes in upper-case hex, a space apart) or ``r <dlc> `` for a
+      remote frame, the DLC in hex; a frame without data still has the space after its DLC.
     """
 
-    def __init__(self, fd: int, rewrite: Callable[[str], str] | None = None) -> None:
-        super().__init__()
-        self._fd = fd
-        self._pending = ""
-        self._rewrite = rewrite
-        self._written = 0
+    def __init__(self, channel: object) -> None:
+        number = channel2int(channel)  # type: ignore[arg-type]  # python-can's own reading of a channel name
+        self._channel = 1 if number is None else number + 1
+        # python-can's time base, the first message's time in float seconds; the same in microseconds when the
+        # data frames after it may be timed here (see line); "<channel>  <identifier> Rx   d " by identifier.
+        self._started_s = 0.0
+        self._started_us: int | None = None
+        self._heads: dict[int, str] = {}
 
-    def writable(self) -> bool:
-        return True
+    def empty(self) -> str:
+        """The whole trace of no frame: the header (dated at simulation time 0) and the footer, no trigger block."""
+        return f"date {_header_stamp(0)}\n{_ASC_BASE}{_ASC_FOOTER}"
 
-    def write(self, text: str) -> int:
-        self._pending += text
-        cut = self._pending.rfind("\n")
-        if cut >= 0:
-            complete, self._pending = self._pending[: cut + 1], self._pending[cut + 1 :]
-            if self._rewrite is not None:
-                complete = "".join(self._rewrite(line) for line in complete.splitlines(keepends=True))
-            data = complete.encode("utf-8")
-            _write_all(self._fd, data)
-            self._written += len(data)
-        return len(text)
+    def first(self, frame: CanFrame) -> str:
+        """The header dated at ``frame``'s time, the start of the trigger block and ``frame``'s line.
 
-    def tell(self) -> int:
-        return self._written + len(self._pending.encode("utf-8"))
+        The time base is set only once the frame passed python-can's check, so that a refused first frame
+        leaves the next one first.
 
-    def flush(self) -> None:
-        pass  # nothing is buffered but an incomplete line, which must not reach the file
+        Raises
+        ------
+        ValueError
+            If the frame is not a valid classic CAN frame (python-can's check).
+        """
+        message = to_message(frame)
+        stamp = _header_stamp(frame.timestamp_us)
+        body = self._body_of_message(message)  # python-can's first message is at 0 in its own time base
+        self._started_s = message.timestamp
+        us = frame.timestamp_us
+        self._started_us = us if type(us) is int and 0 <= us < _EXACT_DECIMAL_US else None
+        return f"date {stamp}\n{_ASC_BASE}Begin Triggerblock {stamp}\n{_ASC_START} 0.000000 {body}\n"
 
-    def close(self) -> None:
-        if not self.closed:
-            if self._pending:
-                self.write("\n")  # python-can always ends its lines; this is only a safety net
-            try:
-                os.fsync(self._fd)
-            finally:
-                os.close(self._fd)
-        super().close()
+    def line(self, frame: CanFrame) -> str:
+        """The line of ``frame``, after the first (:meth:`first`).
+
+        A plain data frame (the whole of a lockstep run's traffic) is checked and formatted from its fields
+        here, its time from the integer microseconds: python-can's float time, ``us * 1e-6 - first * 1e-6``
+        (four roundings, each within ``2**-53`` relative of at most 10**9 s, so within 4.5e-7 s of the exact
+        decimal on the 6-decimal grid), printed with 6 decimals, is that exact decimal; its test
+        ``us * 1e-6 >= first * 1e-6`` is ``us >= first`` (distinct integers times the same float stay apart).
+        Any other frame goes through the python-can message (:meth:`_body_of_message`).
+
+        Raises
+        ------
+        ValueError
+            If the frame is not a valid classic CAN frame (python-can's check).
+        """
+        us = frame.timestamp_us
+        data = frame.data
+        can_id = frame.can_id
+        started = self._started_us
+        if (
+            type(us) is int
+            and 0 <= us < _EXACT_DECIMAL_US
+            and started is not None
+            and type(data) is bytes
+            and len(data) <= 8
+            and frame.dlc is None
+            and not frame.rtr
+            and not frame.error
+            and type(can_id) is int
+        ):
+            # Only valid identifiers have a head, so that finding one is python-can's identifier check.
+            head = self._heads.get(can_id | _EXTENDED_KEY if frame.extended else can_id)
+            if head is None:
+                head = self._head(can_id, bool(frame.extended))
+            if head is not None:
+                if us >= started:
+                    us -= started
+                digits = str(us) if us >= 1_000_000 else str(us).zfill(7)  # at least one digit before the point
+                return f" {digits[:-6]}.{digits[-6:]} {head}{len(data)} {data.hex(' ').upper()}\n"
+        message = to_message(frame)
+        seconds = message.timestamp
+        if seconds >= self._started_s:
+            seconds -= self._started_s
+        return f"{seconds: 9.6f} {self._body_of_message(message)}\n"
+
+    def _head(self, can_id: int, extended: bool) -> str | None:
+        """``"<channel>  <identifier> Rx   d "`` of a data frame's line, kept for the next ones.
+
+        ``None`` for an identifier python-can refuses (negative, or of more than 11 or 29 bits).
+        """
+        if not 0 <= can_id < (0x20000000 if extended else 0x800):
+            return None
+        ident = f"{can_id:X}x" if extended else f"{can_id:X}"
+        head = f"{self._channel}  {ident:<15} Rx   d "
+        if len(self._heads) < _MAX_LOG_HEADS:
+            self._heads[can_id | _EXTENDED_KEY if extended else can_id] = head
+        return head
+
+    def _body_of_message(self, message: can.Message) -> str:
+        """The line of ``message`` after its time and the space that follows it, without the newline.
+
+        From the checked message, whose fields python-can normalised (a remote frame's data dropped, its DLC the
+        frame's, the data as a ``bytearray``).
+        """
+        if message.is_error_frame:
+            return f"{self._channel}  ErrorFrame"
+        ident = f"{message.arbitration_id:X}x" if message.is_extended_id else f"{message.arbitration_id:X}"
+        if message.is_remote_frame:
+            return f"{self._channel}  {ident:<15} Rx   r {message.dlc:x} "
+        return f"{self._channel}  {ident:<15} Rx   d {message.dlc:x} {message.data.hex(' ').upper()}"
 
 
 class TraceStream:
     """A ``.log`` or ``.asc`` trace written frame by frame (see the module docstring).
 
-    The file is created (truncated) at construction. A ``.log`` line is formatted by :meth:`_log_line` and
-    written with one ``os.write``. An ``.asc`` trace goes through python-can's ``ASCWriter``, made at the first
-    frame so that its header carries that frame's simulation time, as :func:`write_trace` writes it. A stream
-    of the frames ``write_trace`` is given produces the same bytes, once closed.
+    The file is created (truncated) at construction. Each frame's line is formatted here, a ``.log`` one by
+    :meth:`_log_line`, an ``.asc`` one by :class:`_AscLines`, and written with one ``os.write``. The ASC header is
+    written with the first frame, in the same write, so that it carries that frame's simulation time as
+    :func:`write_trace` writes it; the footer at :meth:`close`. A stream of the frames ``write_trace`` is given
+    produces the same bytes, once closed.
     """
 
     def __init__(self, path: str | os.PathLike[str], *, channel: str = "sim") -> None:
@@ -228,13 +334,15 @@ class TraceStream:
         self.channel = channel
         self._suffix = suffix
         self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        self._writer: can.io.generic.MessageWriter | None = None
-        # .log: the file stays in _fd until close; the channel as candump lines name it; the first line's time
-        # in seconds (python-can's, see _log_line); "<channel> <identifier>#" by identifier (see _log_head).
+        # .log: the channel as candump lines name it; the first line's time in seconds (python-can's, see
+        # _log_line); "<channel> <identifier>#" by identifier (see _log_head).
         self._log = suffix == ".log"
         self._log_channel = _candump_channel(channel) if self._log else ""
         self._log_first_s: float | None = None
         self._log_heads: dict[int, str] = {}
+        # .asc: the lines, and whether the header is written (with the first frame accepted).
+        self._asc = _AscLines(channel)
+        self._asc_begun = False
         self.count = 0
 
     def write(self, frame: CanFrame) -> None:
@@ -246,23 +354,19 @@ class TraceStream:
             If the stream is closed, or the frame is not a valid classic CAN frame (python-can's check, as
             :func:`~hil.bus.adapter.to_message` makes it); nothing is written then.
         """
+        fd = self._fd
+        if fd is None:
+            raise ValueError(f"trace stream {self.path} is closed")
         if self._log:
-            fd = self._fd
-            if fd is None:
-                raise ValueError(f"trace stream {self.path} is closed")
             line = self._log_line(frame)
-            written = os.write(fd, line)
-            if written < len(line):
-                _write_rest(fd, line, written)
-            self.count += 1
-            return
-        if self._writer is None:
-            if self._fd is None:
-                raise ValueError(f"trace stream {self.path} is closed")
-            self._writer = self._make_writer(frame.timestamp_us)
-        message = to_message(frame)
-        message.channel = self.channel
-        self._writer.on_message_received(message)
+        elif self._asc_begun:
+            line = self._asc.line(frame).encode()
+        else:
+            line = self._asc.first(frame).encode()
+        written = os.write(fd, line)
+        if written < len(line):
+            _write_rest(fd, line, written)
+        self._asc_begun = True
         self.count += 1
 
     def _log_line(self, frame: CanFrame) -> bytes:
@@ -340,38 +444,21 @@ class TraceStream:
             seconds = first
         return f"({seconds:f}) {self._log_channel} {ident}#{body}".encode()
 
-    def _make_writer(self, first_us: int) -> can.io.generic.MessageWriter:
-        assert self._fd is not None and not self._log
-        fd, self._fd = self._fd, None
-        stamp = _header_stamp(first_us)
-
-        def deterministic_dates(line: str) -> str:
-            if line.startswith("date "):
-                return f"date {stamp}\n"
-            if line.startswith("Begin Triggerblock "):
-                return f"Begin Triggerblock {stamp}\n"
-            return line
-
-        return can.ASCWriter(_LineWriter(fd, deterministic_dates))
-
     def close(self) -> None:
         """Write the format's footer (ASC), fsync and close (idempotent)."""
-        if self._log:
-            if self._fd is not None:
-                fd, self._fd = self._fd, None
-                try:
-                    os.fsync(fd)
-                finally:
-                    os.close(fd)
+        fd = self._fd
+        if fd is None:
             return
-        if self._writer is not None:
-            writer, self._writer = self._writer, None
-            writer.stop()
-        elif self._fd is not None:
-            fd, self._fd = self._fd, None
-            # no frame came: the header python-can writes, with no trigger block
-            stamp = _header_stamp(0)
-            can.ASCWriter(_LineWriter(fd, lambda line: f"date {stamp}\n" if line.startswith("date ") else line)).stop()
+        self._fd = None
+        try:
+            if not self._log:
+                # with no frame, python-can's whole trace of none: the header (no trigger block) and the footer
+                _write_all(fd, (_ASC_FOOTER if self._asc_begun else self._asc.empty()).encode())
+        finally:
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
 
 
 def _temporary_beside(target: Path) -> Path:
@@ -383,8 +470,10 @@ def _temporary_beside(target: Path) -> Path:
 
 
 def write_trace(frames: Iterable[CanFrame], path: str | os.PathLike[str], *, channel: str = "sim") -> Path:
-    """Write frames to ``path`` with the python-can writer its suffix selects, atomically.
+    """Write frames to ``path`` in the format its suffix selects, atomically.
 
+    An ``.asc`` trace is formatted here (:func:`_write_asc`: python-can's ``ASCWriter`` bytes, with the header
+    dated in simulation time); any other suffix goes through the python-can writer ``can.Logger`` selects.
     The trace goes to a temporary file beside ``path``, which is fsynced and renamed over ``path`` when
     complete: a crash at any moment leaves the old file (or none) or the new one whole.
     """
@@ -392,16 +481,14 @@ def write_trace(frames: Iterable[CanFrame], path: str | os.PathLike[str], *, cha
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = _temporary_beside(target)
     try:
-        first_us: int | None = None
-        with can.Logger(str(tmp)) as writer:
-            for frame in frames:
-                if first_us is None:
-                    first_us = frame.timestamp_us
-                message = to_message(frame)
-                message.channel = channel
-                writer.on_message_received(message)
         if target.suffix.lower() == ".asc":
-            _make_asc_header_deterministic(tmp, first_us or 0)
+            _write_asc(frames, tmp, channel)
+        else:
+            with can.Logger(str(tmp)) as writer:
+                for frame in frames:
+                    message = to_message(frame)
+                    message.channel = channel
+                    writer.on_message_received(message)
         with open(tmp, "rb") as written:
             os.fsync(written.fileno())
         os.chmod(tmp, 0o644)  # mkstemp makes it private; a trace is an ordinary file
@@ -412,19 +499,27 @@ def write_trace(frames: Iterable[CanFrame], path: str | os.PathLike[str], *, cha
     return target
 
 
-def _make_asc_header_deterministic(path: Path, first_us: int) -> None:
-    """Replace the wall-clock dates python-can's ASC writer puts in the header.
+def _write_asc(frames: Iterable[CanFrame], path: Path, channel: str) -> None:
+    """Write the ASC trace of ``frames`` on ``channel`` to ``path`` (see :class:`_AscLines`).
 
-    The writer stamps ``date`` with the wall-clock time of writing. Both header dates become
-    the simulation instant of the first frame (simulation time 0 is the Unix epoch), in the
-    local time zone as python-can's reader expects, so that two runs give identical files
-    and the file reads back to simulation time.
+    The lines are joined a batch at a time, so that the file takes few large writes and memory stays bounded.
+    The file is text in UTF-8 with the platform's newlines, as python-can's file was once its dates were
+    rewritten (the way this function replaces).
     """
-    formatted = _header_stamp(first_us)
-    text = path.read_text(encoding="utf-8")
-    text = re.sub(r"^date .*$", f"date {formatted}", text, count=1, flags=re.M)
-    text = re.sub(r"^Begin Triggerblock .*$", f"Begin Triggerblock {formatted}", text, count=1, flags=re.M)
-    path.write_text(text, encoding="utf-8")
+    lines = _AscLines(channel)
+    remaining: Iterator[CanFrame] = iter(frames)
+    with open(path, "w", encoding="utf-8") as out:
+        for first in remaining:
+            out.write(lines.first(first))
+            break
+        else:
+            out.write(lines.empty())
+            return
+        line = lines.line
+        # A line is never empty, so an empty batch is the end of the frames.
+        while batch := "".join(map(line, islice(remaining, _ASC_BATCH))):
+            out.write(batch)
+        out.write(_ASC_FOOTER)
 
 
 def read_trace(path: str | os.PathLike[str]) -> list[can.Message]:
