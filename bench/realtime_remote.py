@@ -21,8 +21,9 @@ without three answers at all (0.5 s after the last); the SYNC-to-last-TxPDO late
 emulator's own overrun count from its summary line.
 
 Everything is bounded: the emulator stops by itself after ``D = seconds * 2 + 30`` s of simulated time; when
-this script is done it sends it SIGINT, waits at most 10 s, then kills it by its pid. Only that process is
-stopped.
+this script is done it sends it SIGTERM (which ``epos-hil`` handles as Ctrl-C: the summary line comes, even where
+the script runs in a background job, whose commands start with SIGINT ignored), waits at most 10 s, then kills
+it by its pid. Only that process is stopped.
 
 Run: ``.venv/bin/python bench/realtime_remote.py [--seconds 60] [--bus remote|socketcan:IFACE] [--batch-us US]``
 """
@@ -95,9 +96,9 @@ class EmulatorProcess:
                 self._cond.wait(min(remaining, 0.2))
 
     def stop(self) -> None:
-        """SIGINT (Ctrl-C), a bounded wait, then kill: only this process, by its pid."""
+        """SIGTERM (Ctrl-C's stop, for epos-hil), a bounded wait, then kill: only this process, by its pid."""
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
+            self.proc.send_signal(signal.SIGTERM)
             try:
                 self.proc.wait(STOP_TIMEOUT_S)
             except subprocess.TimeoutExpired:

@@ -8,11 +8,13 @@ propagates with its traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
 import math
+import signal
 import sys
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 from hil.bus import (
@@ -598,6 +600,30 @@ def _remote_server(args: argparse.Namespace) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """While a command runs, SIGTERM stops it as Ctrl-C does (a ``KeyboardInterrupt`` in the main thread).
+
+    ``kill PID``, a service manager's stop, or a script's ``kill -TERM``: the command ends the way Ctrl-C ends it
+    (``emulate`` prints its summary and saves nothing half-written, ``host`` sends 0 mA and disables the drives),
+    not abruptly. It matters for a command started in the background by a shell without job control, which
+    starts it with SIGINT ignored, so that Ctrl-C's signal cannot stop it at all. The previous handler comes back
+    afterwards; outside the main thread (where Python allows no handler) nothing changes.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``epos-hil`` command line.
 
@@ -609,13 +635,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns
     -------
     int
-        Exit code: 0 on success, 2 for a usage error (message on stderr), 130 for Ctrl-C during start-up.
+        Exit code: 0 on success, 2 for a usage error (message on stderr), 130 for Ctrl-C (or SIGTERM) during
+        start-up.
     """
     parser = _build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2), already printed
         return exc.code if isinstance(exc.code, int) else 2
+    with _terminate_as_interrupt():
+        return _run_command(args)
+
+
+def _run_command(args: argparse.Namespace) -> int:
+    """The command ``args`` names, with its usage errors and Ctrl-C turned into exit codes."""
     try:
         if args.command == "emulate":
             return _emulate(args)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -223,3 +224,49 @@ def test_emulate_keeps_what_it_built_out_of_the_collector_while_the_loop_runs(mo
     assert main(["emulate", "--nodes", "1", "--bus", "virtual:gc-freeze", "--duration", "0.02"]) == 0
     assert seen and seen[0] > 1000  # the modules, the kernels and the drive, frozen before the loop
     assert gc.get_freeze_count() == 0  # and given back to the collector when it ends
+
+
+def _sigterm_run(ignore_sigint: bool) -> tuple[int | None, str, str]:
+    """``emulate`` in a subprocess (echo drives, an in-process virtual bus), SIGTERM once it says "emulating".
+
+    Bounded: the emulator stops by itself after 60 s of simulated time; it is killed by its pid if it has not
+    exited 20 s after the signal.
+    """
+    env = dict(os.environ, PYTHONPATH=str(REPO_ROOT))
+    code = (
+        "import sys, hil.cli; from tests.unit.hil.fakes import make_echo_drives; "
+        "hil.cli.make_drives = make_echo_drives; sys.exit(hil.cli.main(sys.argv[1:]))"
+    )
+    # A shell without job control starts a background command with SIGINT ignored; Python then keeps it so.
+    preexec = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if ignore_sigint else None
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, "emulate", "--nodes", "1", "--bus", "virtual:term", "--duration", "60"],
+        cwd=REPO_ROOT, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, preexec_fn=preexec,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()  # "emulating ...", printed once the loop is about to start
+        assert "emulating" in first, first
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=20)
+    return proc.returncode, first + out, err
+
+
+@pytest.mark.parametrize("ignore_sigint", [False, True], ids=["foreground", "sigint-ignored"])
+def test_sigterm_stops_emulate_as_ctrl_c_does(ignore_sigint: bool) -> None:
+    code, out, err = _sigterm_run(ignore_sigint)
+    assert code == 0, err
+    summary = out.strip().splitlines()[-1]
+    assert "(interrupted)" in summary and "overruns" in summary, out  # the summary of a Ctrl-C, not a kill
+
+
+def test_main_puts_the_sigterm_handler_back(capsys: pytest.CaptureFixture[str]) -> None:
+    before = signal.getsignal(signal.SIGTERM)
+    assert main(["emulate", "--nodes", "1", "--bus", "virtual:cli-term", "--duration", "0.01"]) == 0
+    assert signal.getsignal(signal.SIGTERM) is before
+    capsys.readouterr()
