@@ -473,7 +473,9 @@ def write_trace(frames: Iterable[CanFrame], path: str | os.PathLike[str], *, cha
     """Write frames to ``path`` in the format its suffix selects, atomically.
 
     An ``.asc`` trace is formatted here (:func:`_write_asc`: python-can's ``ASCWriter`` bytes, with the header
-    dated in simulation time); any other suffix goes through the python-can writer ``can.Logger`` selects.
+    dated in simulation time), and so is a ``.log`` (:func:`_write_log`: python-can's ``CanutilsLogWriter``
+    bytes, the lines a :class:`TraceStream` writes); any other suffix goes through the python-can writer
+    ``can.Logger`` selects.
     The trace goes to a temporary file beside ``path``, which is fsynced and renamed over ``path`` when
     complete: a crash at any moment leaves the old file (or none) or the new one whole.
     """
@@ -481,8 +483,11 @@ def write_trace(frames: Iterable[CanFrame], path: str | os.PathLike[str], *, cha
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = _temporary_beside(target)
     try:
-        if target.suffix.lower() == ".asc":
+        suffix = target.suffix.lower()
+        if suffix == ".asc":
             _write_asc(frames, tmp, channel)
+        elif suffix == ".log":
+            _write_log(frames, tmp, channel)
         else:
             with can.Logger(str(tmp)) as writer:
                 for frame in frames:
@@ -497,6 +502,23 @@ def write_trace(frames: Iterable[CanFrame], path: str | os.PathLike[str], *, cha
         tmp.unlink(missing_ok=True)
         raise
     return target
+
+
+def _write_log(frames: Iterable[CanFrame], path: Path, channel: str) -> None:
+    """Write the candump -l trace of ``frames`` on ``channel`` to ``path``: :meth:`TraceStream._log_line`'s lines,
+    joined a batch at a time (few large writes, bounded memory), so that a streamed and a written trace of the same
+    frames are the same bytes by construction."""
+    stream = TraceStream(path, channel=channel)
+    try:
+        fd = stream._fd
+        assert fd is not None
+        line = stream._log_line
+        remaining: Iterator[CanFrame] = iter(frames)
+        # A line is never empty, so an empty batch is the end of the frames.
+        while batch := b"".join(map(line, islice(remaining, _ASC_BATCH))):
+            _write_all(fd, batch)
+    finally:
+        stream.close()
 
 
 def _write_asc(frames: Iterable[CanFrame], path: Path, channel: str) -> None:

@@ -1,7 +1,8 @@
 """A streamed ``.log`` trace is python-can's ``CanutilsLogWriter`` output byte for byte, each line in one write.
 
-``TraceStream`` formats candump lines itself (``hil.recorder``'s module docstring says why); the reference is
-:func:`write_trace`, which goes through python-can's ``can.Logger``. The corpus is seeded: every kind of frame
+``TraceStream`` formats candump lines itself (``hil.recorder``'s module docstring says why), and so does
+:func:`write_trace` for a ``.log``; the reference is python-can's ``can.Logger`` writing the same frames
+(``_python_cans``). The corpus is seeded: every kind of frame
 python-can accepts, times from 0 up to far beyond a run's length (those whose float seconds are close to a
 rounding edge included), times earlier than the first frame's (python-can writes the first frame's), and
 several channel names.
@@ -14,12 +15,23 @@ import random
 from collections.abc import Callable
 from pathlib import Path
 
+import can
 import pytest
 
 from epos.frames import CanFrame
 from hil import recorder
 from hil.bus.adapter import to_message
 from hil.recorder import TraceStream, write_trace
+
+def _python_cans(frames: list[CanFrame], path: Path, channel: str = "sim") -> bytes:
+    """The trace python-can's own writer (``can.Logger`` by suffix: ``CanutilsLogWriter``) makes of ``frames``."""
+    with can.Logger(str(path)) as writer:
+        for frame in frames:
+            message = to_message(frame)
+            message.channel = channel
+            writer.on_message_received(message)
+    return path.read_bytes()
+
 
 #: Times (us) whose float seconds are tricky to print with 6 decimals, and the edges of the formatter's cases.
 TRICKY_US = [
@@ -93,8 +105,9 @@ def _streamed(frames: list[CanFrame], path: Path, channel: str) -> bytes:
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_streamed_log_is_byte_identical_to_python_cans_writer(tmp_path: Path, seed: int, channel: str) -> None:
     frames = _corpus(seed)
-    expected = write_trace(frames, tmp_path / "whole.log", channel=channel).read_bytes()
+    expected = _python_cans(frames, tmp_path / "reference.log", channel)
     assert _streamed(frames, tmp_path / "streamed.log", channel) == expected
+    assert write_trace(frames, tmp_path / "whole.log", channel=channel).read_bytes() == expected
     assert expected.count(b"\n") == len(frames)
 
 
@@ -105,8 +118,9 @@ def test_every_tricky_time_first_or_later_is_python_cans(tmp_path: Path, first_u
     frames += [CanFrame(0x80, b"", timestamp_us=us) for us in TRICKY_US]
     frames += [CanFrame(0x181, b"\x03", timestamp_us=0), CanFrame(0x181, b"\x04", timestamp_us=1)]
     frames += [CanFrame(0x181, b"\x05", timestamp_us=us) for us in TRICKY_US]
-    expected = write_trace(frames, tmp_path / "whole.log").read_bytes()
+    expected = _python_cans(frames, tmp_path / "reference.log")
     assert _streamed(frames, tmp_path / "streamed.log", "sim") == expected
+    assert write_trace(frames, tmp_path / "whole.log").read_bytes() == expected
 
 
 def test_integer_seconds_are_python_cans_float_seconds() -> None:
@@ -164,7 +178,7 @@ def test_each_frame_is_one_write_and_on_disk_when_write_returns(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     frames = _corpus(5, 400)
-    lines = write_trace(frames, tmp_path / "whole.log").read_bytes().splitlines(keepends=True)
+    lines = _python_cans(frames, tmp_path / "reference.log").splitlines(keepends=True)
     path = tmp_path / "streamed.log"
     stream = TraceStream(path)
     calls = _counting_writes(monkeypatch)
@@ -178,7 +192,7 @@ def test_each_frame_is_one_write_and_on_disk_when_write_returns(
 
 def test_a_short_write_is_finished_before_write_returns(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     frames = _corpus(6, 200)
-    expected = write_trace(frames, tmp_path / "whole.log").read_bytes()
+    expected = _python_cans(frames, tmp_path / "reference.log")
     lines = expected.splitlines(keepends=True)
     path = tmp_path / "streamed.log"
     stream = TraceStream(path)
@@ -198,3 +212,17 @@ def test_a_closed_log_stream_refuses_frames(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="closed"):
         stream.write(CanFrame(0x80, b"", timestamp_us=2))
     assert (tmp_path / "t.log").read_bytes() == b"(0.000001) sim 080# R\n"
+
+
+@pytest.mark.parametrize("frame", INVALID, ids=range(len(INVALID)))
+def test_write_trace_refuses_an_invalid_frame_and_leaves_the_old_file(tmp_path: Path, frame: CanFrame) -> None:
+    path = tmp_path / "t.log"
+    path.write_bytes(b"old\n")
+    with pytest.raises(ValueError):
+        write_trace([CanFrame(0x181, b"\x01", timestamp_us=5), frame], path)
+    assert path.read_bytes() == b"old\n"  # atomic: the temporary file went, the old one stayed
+    assert [p.name for p in tmp_path.iterdir()] == ["t.log"]
+
+
+def test_write_trace_of_no_frame_is_python_cans(tmp_path: Path) -> None:
+    assert write_trace([], tmp_path / "empty.log").read_bytes() == _python_cans([], tmp_path / "reference.log") == b""
