@@ -577,7 +577,7 @@ class Scheduler:
         idle_until = getattr(medium, "idle_until_us", None)
         # The part that ends the stretch is given when the waiting caller's frames have all left the medium.
         last_part = settle_mark is not None and self.settled(settle_mark)
-        ordinary_us: int | None = None  # a tick whose deliveries a drive does more with: run here after the stretch
+        handed_us = t_us  # the last tick whose deliveries are out: if the stretch stops before it, it runs here
 
         def ticks_to_delivery(start_us: int, ticks_left: int) -> int:
             # Up to the next tick that delivers anything (deliveries end at their end of frame: the first tick at or
@@ -588,17 +588,16 @@ class Scheduler:
             return max(1, min(ticks_left, (horizon // tick_us + 1) * tick_us - start_us) // tick_us)
 
         def segment(start_us: int, ticks_left: int) -> int:
-            nonlocal last_part, ordinary_us
+            nonlocal last_part, handed_us
             if start_us != t_us:  # a later part: its first tick's deliveries first, as step (a) hands them out
                 if last_part:
                     return 0
                 deliveries = medium.advance(start_us)
                 passive = self._latches_only(deliveries)
-                self._now_us = start_us  # for what the monitor and the sink call
+                self._now_us = handed_us = start_us  # the tick, for what the monitor and the sink call
                 if deliveries:
                     self._hand_out(deliveries)
                 if not passive:
-                    ordinary_us = start_us
                     return 0
                 last_part = settle_mark is not None and self.settled(settle_mark)
             if last_part:
@@ -623,16 +622,20 @@ class Scheduler:
         if made:  # the frames of the stretch's last tick (its intake's, or its 1 kHz tasks'): step (c)
             group.last_tick_frames = []
             self._send_made(made, last_us)
-        if ordinary_us is not None:
-            # That tick, its deliveries handed out: a stretch of its own, one tick long (what the frames did may turn
-            # settled() true at its end), or the ordinary way.
-            if group.run_quiet_ticks(ordinary_us, 1):
+        next_us = last_us + tick_us
+        if handed_us == next_us:
+            # The stretch stopped before a tick whose deliveries are out (one a drive does more with, or the loop
+            # stopped early there): that tick runs here, so that the caller never sees what it delivered before it
+            # ran (settled() may turn true with it). A stretch of its own, one tick long, or the ordinary way. (The
+            # stretch's last tick made no frames then: only a one-tick stretch or a whole millisecond's last tick
+            # does, and neither is followed by a part.)
+            if group.run_quiet_ticks(next_us, 1):
                 made = group.last_tick_frames
                 if made:
                     group.last_tick_frames = []
-                    self._send_made(made, ordinary_us)
+                    self._send_made(made, next_us)
             else:
-                self._enqueue(medium, self._advance_drives(ordinary_us), ordinary_us)
+                self._enqueue(medium, self._advance_drives(next_us), next_us)
             ran += 1
         self._ticks += ran
         self._now_us = t_us + ran * tick_us

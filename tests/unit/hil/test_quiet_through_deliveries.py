@@ -192,9 +192,11 @@ def test_error_frames_and_delayed_frames_on_the_bus_give_the_same_bits(monkeypat
     _assert_same_run(fast, plain)
 
 
-def _reconfigured_run(quiet: bool) -> tuple[Any, list[CanFrame], list[CanFrame], int]:
+def _reconfigured_run(quiet: bool, setpoints_ma: tuple[int, int, int] = (300, -250, 900)) -> tuple[Any, list[CanFrame], list[CanFrame], int]:
     """Seed 003's platform held by three drives on a SimBus at 1 ms, reconfigured over SDO mid-run: the SDO
-    requests reach the drives in the middle of what would be a stretch (a delivery a drive does more with)."""
+    requests reach the drives in the middle of what would be a stretch (a delivery a drive does more with).
+    A set value above the continuous limit (1.5 A) switches node 3's I2t limit after some 0.1 s: the compiled
+    loop stops before that tick, in the middle of a part."""
     drives = [EposDrive(n) for n in (1, 2, 3)]
     cosim = CoSimulation(drives, seed003_coupling(), make_plant(), clamped=True)
     cosim.quiet_ticks = quiet
@@ -207,19 +209,22 @@ def _reconfigured_run(quiet: bool) -> tuple[Any, list[CanFrame], list[CanFrame],
         nodes.append(node)
     network.run_for(100)
     for node in nodes:
+        node.sdo[0x6410][1].raw = 1500  # continuous current limit, mA
+        node.sdo[0x6410][2].raw = 3000  # output (peak) current limit, mA
+        node.sdo[0x6410][5].raw = 1  # thermal time constant of the winding, 0.1 s
         epos2.apply_pdo_layout(node, epos2.CURRENT_MODE_SYNC)
         epos2.set_operation_mode(node, epos2.MaxonMode.CURRENT)
         node.nmt.state = "OPERATIONAL"
         epos2.enable(node, halt=False)
     cosim.release()
-    for cycle in range(40):
+    for cycle in range(CYCLES):
         start_us = network.now_us - network.now_us % 1000 + 1000
         network.run_until(start_us)
-        if cycle in (10, 25):
+        if cycle in (10, 25, 150):
             for node in nodes:
                 node.sdo[0x60F6][1].raw = 500 + 10 * cycle  # new current gains between the PDOs
         with network.deferred():
-            for node, setpoint in zip(nodes, (300, -250, 900)):
+            for node, setpoint in zip(nodes, setpoints_ma):
                 rpdo = node.rpdo[1]
                 rpdo[0x6040].raw = 0x000F
                 rpdo[0x2030].raw = setpoint
@@ -232,10 +237,14 @@ def _reconfigured_run(quiet: bool) -> tuple[Any, list[CanFrame], list[CanFrame],
     return cosim.history(), frames, sent, counted[0]
 
 
-def test_sdo_traffic_in_the_middle_of_stretches_gives_the_same_bits() -> None:
-    plain_history, plain_frames, plain_sent, none = _reconfigured_run(False)
-    history, frames, sent, quiet_ticks = _reconfigured_run(True)
-    assert none == 0 and quiet_ticks > 0.5 * 40 * 10
+CYCLES = 200
+
+
+@pytest.mark.parametrize("setpoints_ma", [(300, -250, 900), (300, -250, 2600)], ids=["within", "i2t-switch"])
+def test_sdo_traffic_in_the_middle_of_stretches_gives_the_same_bits(setpoints_ma: tuple[int, int, int]) -> None:
+    plain_history, plain_frames, plain_sent, none = _reconfigured_run(False, setpoints_ma)
+    history, frames, sent, quiet_ticks = _reconfigured_run(True, setpoints_ma)
+    assert none == 0 and quiet_ticks > 0.5 * CYCLES * 10
     assert frames == plain_frames and sent == plain_sent  # the host sent at the same instants and got the same
     for name in ("t_us", "q", "qd", "motor_torque_nm", "joint_torque"):
         np.testing.assert_array_equal(getattr(history, name), getattr(plain_history, name), err_msg=name)
