@@ -192,7 +192,9 @@ def test_error_frames_and_delayed_frames_on_the_bus_give_the_same_bits(monkeypat
     _assert_same_run(fast, plain)
 
 
-def _reconfigured_run(quiet: bool, setpoints_ma: tuple[int, int, int] = (300, -250, 900)) -> tuple[Any, list[CanFrame], list[CanFrame], int]:
+def _reconfigured_run(
+    quiet: bool, setpoints_ma: tuple[int, int, int] = (300, -250, 900)
+) -> tuple[Any, list[CanFrame], list[CanFrame], int]:
     """Seed 003's platform held by three drives on a SimBus at 1 ms, reconfigured over SDO mid-run: the SDO
     requests reach the drives in the middle of what would be a stretch (a delivery a drive does more with).
     A set value above the continuous limit (1.5 A) switches node 3's I2t limit after some 0.1 s: the compiled
