@@ -161,6 +161,9 @@ def _csv(result: RunResult) -> str:
     # A cell: an integer as its digits, anything else as its float's repr (the shortest that reads back). Each
     # column is made Python numbers once (``tolist``: the same values), not cell by cell.
     cells = [list(map(str if _is_integer(values) else repr, _as_list(values, n))) for _, values in columns]
+    short = [name for (name, _), column in zip(columns, cells) if len(column) < n]
+    if short:  # a row would silently go missing (zip stops at the shortest column)
+        raise ValueError(f"time series columns shorter than t_s ({n} samples): {', '.join(short)}")
     lines = [",".join(name for name, _ in columns)]
     lines.extend(map(",".join, zip(*cells)))
     return "\n".join(lines) + "\n"

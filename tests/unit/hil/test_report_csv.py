@@ -65,3 +65,15 @@ def test_the_csv_writes_every_cell_by_the_rule(patient: bool) -> None:
     assert text == _oracle(result, columns)
     assert len(text.splitlines()) == n + 1
     assert text.splitlines()[1].split(",")[0] == "0.0"
+
+
+def test_a_column_shorter_than_the_time_base_is_refused() -> None:
+    n = 5
+    record = SimpleNamespace(current_setpoint_ma=np.zeros((n, 3), dtype=int), statusword=np.zeros((n, 3), dtype=int))
+    result = SimpleNamespace(
+        t_s=np.arange(n) * 1e-3, q_true=np.zeros((n, 3)), x_true=np.zeros((n, 3)), x_reference=np.zeros((n, 3)),
+        record=record, drive_current_a=np.zeros((n - 1, 3)), drive_voltage_v=np.zeros((n, 3)),
+        scenario=SimpleNamespace(drives=SimpleNamespace(nodes=(1, 2, 3))), patient_force_n=None,
+    )
+    with pytest.raises(ValueError, match="node1_current_a"):
+        _csv(result)
