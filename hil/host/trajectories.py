@@ -300,7 +300,41 @@ class Eq74Trajectory:
         return "task"
 
     def __call__(self, t_s: float) -> Reference:
+        if type(t_s) is float or type(t_s) is int:
+            return self._reference_at(float(t_s))
         return Reference(self.position(t_s), self.velocity(t_s), self.acceleration(t_s))
+
+    def _reference_at(self, t: float) -> Reference:
+        """:meth:`position`, :meth:`velocity` and :meth:`acceleration` at one instant, in Python floats.
+
+        The host's cycle asks for one instant a millisecond; numpy's calls on 0-d arrays (some thirty of them, and
+        three ``stack``) cost several times the arithmetic. The operations are those of the three methods, in the
+        same order, on the same IEEE doubles (``math``'s exp, cos and sin are the C library's, which numpy's 0-d
+        loops call): the same bits, which ``tests/unit/host/test_trajectories.py`` holds.
+        """
+        a = self.a_1_s
+        decay = math.exp(-a * t)
+        if self.start == "seed":
+            s, ds, dds = 1.0 - decay, a * decay, -(a**2) * decay
+        else:
+            u = a * t
+            s = 1.0 - decay * (1.0 + u + 0.5 * u * u)
+            ds = a * decay * 0.5 * u * u
+            dds = a * a * decay * (u - 0.5 * u * u)
+        ax, ay, az = self.ax_m, self.ay_m, self.az_m
+        wx, wy, wz = self.wx_rad_s, self.wy_rad_s, self.wz_rad_s
+        cx, sx = math.cos(wx * t), math.sin(wx * t)
+        cy, sy = math.cos(wy * t), math.sin(wy * t)
+        cz, sz = math.cos(wz * t), math.sin(wz * t)
+        return Reference(
+            np.array([ax * cx * s, ay * sy * s, self.cz_m + az * sz * s]),
+            np.array([ax * (-wx * sx * s + cx * ds), ay * (wy * cy * s + sy * ds), az * (wz * cz * s + sz * ds)]),
+            np.array([
+                ax * (-wx * wx * cx * s - 2.0 * wx * sx * ds + cx * dds),
+                ay * (-wy * wy * sy * s + 2.0 * wy * cy * ds + sy * dds),
+                az * (-wz * wz * sz * s + 2.0 * wz * cz * ds + sz * dds),
+            ]),
+        )  # fmt: skip
 
     def _ramp(self, t: Array) -> tuple[Array, Array, Array]:
         a = self.a_1_s

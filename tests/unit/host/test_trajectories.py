@@ -170,3 +170,24 @@ def test_seed002_scenario_1_is_the_exact_double_integral_of_q_u() -> None:
         reference(10.0).position - np.array([0.1, -0.2, 0.3]), [-3.125, 3.28125, -0.5 * math.pi * 2.5**2 / 2], rtol=1e-12
     )
     np.testing.assert_array_equal(reference(3.0).acceleration, seed002.SCENARIO_1_QU[1])
+
+
+@pytest.mark.parametrize("start", ["seed", "smooth"])
+@pytest.mark.parametrize(
+    "params",
+    [{}, {"ax_m": 0.3, "ay_m": -0.2, "az_m": 0.07, "wx_rad_s": 2.5, "wy_rad_s": 0.7, "wz_rad_s": 3.1, "a_1_s": 0.9, "cz_m": -1.2}],
+    ids=["sec-v", "other"],
+)
+def test_eq74_at_one_instant_gives_the_bits_of_its_array_methods(start: str, params: dict[str, float]) -> None:
+    # The host's cycle calls the trajectory with a float: the scalar path (Python floats, math). It must give
+    # the very bits of position / velocity / acceleration on arrays: the same operations in the same order.
+    trajectory = tr.Eq74Trajectory(start=start, **params)  # type: ignore[arg-type]
+    rng = np.random.default_rng(74)
+    times = [0.0, 1e-3, 0.5, 1.0, 10.0, 123.456, *rng.uniform(0.0, 30.0, 2000).tolist(), *range(0, 40, 7)]
+    for t in times:
+        ref = trajectory(t)
+        assert type(ref.position) is np.ndarray and ref.position.dtype == np.float64 and ref.position.shape == (3,)
+        for got, expected in zip(ref, (trajectory.position(t), trajectory.velocity(t), trajectory.acceleration(t))):
+            assert got.tobytes() == np.asarray(expected).tobytes(), (t, got, expected)
+    batch = trajectory(np.array([0.25, 0.5]))  # an array of instants still takes the array methods
+    assert batch.position.shape == (2, 3)
