@@ -243,6 +243,11 @@ class CoupledPlant(Plant):
         self._coupling = coupling
         self.n_joints = n
         self.joint_names = plant.joint_names
+        joint_motion = getattr(plant, "joint_motion", None)
+        if callable(joint_motion):
+            # The plant's own joint motion for a task-space one (the Delta's eq. 28 and 38), which
+            # hil.host.trajectories.JointSpace asks a model for: the rotors change no kinematics.
+            self.joint_motion = joint_motion
         self._reflected: Matrix = coupling.reflected_inertia_matrix(inertias)
         leads = np.array([t.joint_velocity(1.0) for t in coupling.transmissions])
         self._damping: Vector = friction / leads**2

@@ -191,3 +191,20 @@ def test_eq74_at_one_instant_gives_the_bits_of_its_array_methods(start: str, par
             assert got.tobytes() == np.asarray(expected).tobytes(), (t, got, expected)
     batch = trajectory(np.array([0.25, 0.5]))  # an array of instants still takes the array methods
     assert batch.position.shape == (2, 3)
+
+
+def test_a_coupled_model_of_the_delta_gives_its_own_joint_motion() -> None:
+    # The host's model is a CoupledPlant (the rotors added to the dynamics); JointSpace asks it for the Delta's
+    # joint motion (eq. 28 and 38), as it asks the bare robot offline: the same references, bit for bit.
+    from hil.cosim import CoupledPlant
+    from plant.transmission import Coupling, GearTransmission
+
+    robot = DeltaRobot()
+    coupled = CoupledPlant(robot, Coupling([GearTransmission(230.0, 0.68, name=f"q{i}") for i in range(3)]), 1.34e-5)
+    assert coupled.joint_motion == robot.joint_motion
+    bare, host = tr.JointSpace(tr.Eq74Trajectory(), robot), tr.JointSpace(tr.Eq74Trajectory(), coupled)
+    for t in np.linspace(0.0, 5.0, 41).tolist():
+        for got, expected in zip(host(t), bare(t)):
+            assert got.tobytes() == expected.tobytes()
+    platform = CoupledPlant(RehabPlatform(), Coupling([GearTransmission(43.0, 1.0, name=f"q{i}") for i in range(3)]), 1.34e-5)
+    assert not hasattr(platform, "joint_motion")  # no joint motion of its own: JointSpace's generic path
