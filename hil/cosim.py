@@ -1049,21 +1049,16 @@ class CoSimulation:
             if ticks <= 0:
                 return 0
         n = self._n
-        pack_state, rec, rec_bytes, unpack_torques = self._quiet_buffers
+        pack_state, rec, _, unpack_torques = self._quiet_buffers
         pack_state(state, 0, *self._x, *self._theta, *self._omega, *self._alpha)  # n == 3: 15 floats
         if ticks > rec.shape[0]:  # never: a stretch ends at the next whole millisecond at the latest
             return 0
-        recorder = self._recorder
-        width = 4 * n * 8  # bytes a record row
         error: BaseException | None = None
         if segment is None:
             ran = int(loop(prm, cpl, maps, state, drv, scratch, rec, ticks, self._clamped, self._step_s, _TICK_S))
             if ran == 0:
                 return 0
-            torques = rec_bytes[(ran - 1) * width + 2 * n * 8 : (ran - 1) * width + 3 * n * 8]
-            if recorder is not None:  # _Recorder.extend, without its checks (the rows are C-contiguous float64)
-                recorder._times.extend(range(now_us + TICK_US, now_us + (ran + 1) * TICK_US, TICK_US))
-                recorder._rows.frombytes(rec_bytes[: ran * width])
+            torques: Any = self._record_quiet_rows(now_us, ran)
         else:
             ran, torques, error = self._run_quiet_parts(now_us, ticks, segment)
             if ran == 0:
@@ -1092,23 +1087,17 @@ class CoSimulation:
         """The compiled loop of :meth:`run_quiet_ticks` in the parts ``segment`` allows, recorded: the ticks run, the
         last one's motor torques (the bytes of its record row's columns), and the exception ``segment`` raised."""
         loop, prm, cpl, maps, state, drv, scratch = self._quiet_plan
-        rec, rec_bytes = self._quiet_buffers[1:3]
-        n = self._n
-        width = 4 * n * 8  # bytes a record row
-        recorder = self._recorder
+        rec = self._quiet_buffers[1]
         clamped, step_s = self._clamped, self._step_s
         ran = 0
         torques = b""
         try:
             part = segment(now_us, ticks)
             while part > 0:
-                start_us = now_us + ran * TICK_US
                 got = int(loop(prm, cpl, maps, state, drv, scratch, rec, part, clamped, step_s, _TICK_S))
                 if got:
-                    torques = bytes(rec_bytes[(got - 1) * width + 2 * n * 8 : (got - 1) * width + 3 * n * 8])
-                    if recorder is not None:
-                        recorder._times.extend(range(start_us + TICK_US, start_us + (got + 1) * TICK_US, TICK_US))
-                        recorder._rows.frombytes(rec_bytes[: got * width])
+                    # A copy: the next part writes its rows over these.
+                    torques = bytes(self._record_quiet_rows(now_us + ran * TICK_US, got))
                     ran += got
                 if got < part or ran >= ticks:
                     break
@@ -1116,6 +1105,19 @@ class CoSimulation:
         except BaseException as exc:  # the ticks that ran are taken back all the same
             return ran, torques, exc
         return ran, torques, None
+
+    def _record_quiet_rows(self, start_us: int, ran: int) -> memoryview:
+        """Record the ``ran`` rows the compiled loop left from ``start_us`` on; the last one's motor torques (its
+        columns' bytes, a view of the record buffer)."""
+        rec_bytes = self._quiet_buffers[2]
+        n = self._n
+        width = 4 * n * 8  # bytes a record row
+        recorder = self._recorder
+        if recorder is not None:  # _Recorder.extend, without its checks (the rows are C-contiguous float64)
+            recorder._times.extend(range(start_us + TICK_US, start_us + (ran + 1) * TICK_US, TICK_US))
+            recorder._rows.frombytes(rec_bytes[: ran * width])
+        last = (ran - 1) * width
+        return rec_bytes[last + 2 * n * 8 : last + 3 * n * 8]  # type: ignore[no-any-return]
 
     def _make_quiet_plan(self) -> tuple[Any, ...] | tuple[()]:
         """The compiled quiet loop and its buffers, or ``()`` where :meth:`run_quiet_ticks` does not apply."""

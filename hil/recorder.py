@@ -165,6 +165,30 @@ def _write_rest(fd: int, data: bytes, written: int) -> None:
         view = view[os.write(fd, view) :]
 
 
+def _plain_data_frame(frame: CanFrame) -> bool:
+    """Whether the line formatters may take ``frame`` from its fields: a data frame with plain field types, its
+    own length as DLC, and a time in integer microseconds below :data:`_EXACT_DECIMAL_US` (the rest goes through
+    python-can's message, which checks it)."""
+    us = frame.timestamp_us
+    data = frame.data
+    return (
+        type(us) is int
+        and 0 <= us < _EXACT_DECIMAL_US
+        and type(data) is bytes
+        and len(data) <= 8
+        and frame.dlc is None
+        and not frame.rtr
+        and not frame.error
+        and type(frame.can_id) is int
+    )
+
+
+def _seconds(us: int) -> str:
+    """``us`` microseconds (0 or more) as seconds with 6 decimals, from its digits (:data:`_EXACT_DECIMAL_US`)."""
+    digits = str(us) if us >= 1_000_000 else str(us).zfill(7)  # at least one digit before the point
+    return f"{digits[:-6]}.{digits[-6:]}"
+
+
 def _candump_channel(channel: object) -> str:
     """The channel name python-can's ``CanutilsLogWriter`` writes for messages whose channel is ``channel``.
 
@@ -258,30 +282,18 @@ class _AscLines:
         ValueError
             If the frame is not a valid classic CAN frame (python-can's check).
         """
-        us = frame.timestamp_us
-        data = frame.data
-        can_id = frame.can_id
         started = self._started_us
-        if (
-            type(us) is int
-            and 0 <= us < _EXACT_DECIMAL_US
-            and started is not None
-            and type(data) is bytes
-            and len(data) <= 8
-            and frame.dlc is None
-            and not frame.rtr
-            and not frame.error
-            and type(can_id) is int
-        ):
+        if started is not None and _plain_data_frame(frame):
+            us = frame.timestamp_us
+            data = frame.data
+            can_id = frame.can_id
             # Only valid identifiers have a head, so that finding one is python-can's identifier check.
             head = self._heads.get(can_id | _EXTENDED_KEY if frame.extended else can_id)
             if head is None:
                 head = self._head(can_id, bool(frame.extended))
             if head is not None:
-                if us >= started:
-                    us -= started
-                digits = str(us) if us >= 1_000_000 else str(us).zfill(7)  # at least one digit before the point
-                return f" {digits[:-6]}.{digits[-6:]} {head}{len(data)} {data.hex(' ').upper()}\n"
+                seconds = _seconds(us - started if us >= started else us)
+                return f" {seconds} {head}{len(data)} {data.hex(' ').upper()}\n"
         message = to_message(frame)
         seconds = message.timestamp
         if seconds >= self._started_s:
@@ -387,27 +399,16 @@ class TraceStream:
         ValueError
             If the frame is not a valid classic CAN frame (python-can's check).
         """
-        us = frame.timestamp_us
-        data = frame.data
-        can_id = frame.can_id
-        if (
-            type(us) is int
-            and 0 <= us < _EXACT_DECIMAL_US
-            and type(data) is bytes
-            and len(data) <= 8
-            and frame.dlc is None
-            and not frame.rtr
-            and not frame.error
-            and type(can_id) is int
-        ):
+        if _plain_data_frame(frame):
+            us = frame.timestamp_us
+            can_id = frame.can_id
             # Only valid identifiers have a head, so that finding one is python-can's identifier check.
             head = self._log_heads.get(can_id | _EXTENDED_KEY if frame.extended else can_id)
             if head is None:
                 head = self._log_head(can_id, bool(frame.extended))
             first = self._log_first_s
             if head is not None and first is not None and us * 1e-6 >= first:
-                digits = str(us) if us >= 1_000_000 else str(us).zfill(7)  # at least one digit before the point
-                return f"({digits[:-6]}.{digits[-6:]}) {head}{data.hex().upper()} R\n".encode()
+                return f"({_seconds(us)}) {head}{frame.data.hex().upper()} R\n".encode()
         return self._log_line_of_message(frame)
 
     def _log_head(self, can_id: int, extended: bool) -> str | None:

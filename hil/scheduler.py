@@ -417,7 +417,14 @@ class Scheduler:
 
     def _step_timed(self, medium: Medium) -> None:
         t_us = self._now_us
-        # (a) deliver: enqueue what came from outside, then hand out what the medium finished by t.
+        self._deliver_timed(medium, t_us)
+        # (b) advance in node-ID order; (c) enqueue in the order produced.
+        self._enqueue(medium, self._advance_drives(t_us), t_us)
+        self._ticks += 1
+        self._now_us = t_us + self.tick_us
+
+    def _deliver_timed(self, medium: Medium, t_us: int) -> None:
+        """Step (a) with a timed medium: enqueue what came from outside, then hand out what it finished by ``t_us``."""
         inbox = self._inbox
         while inbox:
             frame, origin = inbox.popleft()
@@ -425,10 +432,6 @@ class Scheduler:
         deliveries = medium.advance(t_us)
         if deliveries:
             self._hand_out(deliveries)
-        # (b) advance in node-ID order; (c) enqueue in the order produced.
-        self._enqueue(medium, self._advance_drives(t_us), t_us)
-        self._ticks += 1
-        self._now_us = t_us + self.tick_us
 
     def _hand_out(self, deliveries: list[Delivery]) -> None:
         """Step (a)'s second half with a timed medium: each delivery to the monitor, the drives and the sink."""
@@ -566,14 +569,7 @@ class Scheduler:
         """:meth:`run_quiet` through deliveries (``through_deliveries``), on a timed medium."""
         t_us = self._now_us
         tick_us = self.tick_us
-        # (a) of the first tick, as step: what came from outside onto the medium, then what it has finished handed out.
-        inbox = self._inbox
-        while inbox:
-            frame, origin = inbox.popleft()
-            medium.enqueue(_stamped(frame, t_us), origin, t_us)
-        deliveries = medium.advance(t_us)
-        if deliveries:
-            self._hand_out(deliveries)
+        self._deliver_timed(medium, t_us)  # (a) of the first tick, as step
         idle_until = getattr(medium, "idle_until_us", None)
         # The part that ends the stretch is given when the waiting caller's frames have all left the medium.
         last_part = settle_mark is not None and self.settled(settle_mark)
