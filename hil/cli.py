@@ -448,9 +448,11 @@ def _emulate(args: argparse.Namespace) -> int:
             if freezing:
                 gc.collect()
                 gc.freeze()
-            print(f"{PROG}: emulating node(s) {node_text} on {where}, {what}; Ctrl-C to stop", flush=True)
+            announce = f"{PROG}: emulating node(s) {node_text} on {where}, {what}; Ctrl-C to stop"
             if scenario is not None:
                 from .scenario.commands import emulate as emulate_scenario
+
+                print(announce, flush=True)
 
                 stats = emulate_scenario(
                     scenario, bus, time_mode=args.time_mode, duration_s=args.duration, batch_us=args.batch_us
@@ -465,7 +467,11 @@ def _emulate(args: argparse.Namespace) -> int:
                           f"{stats.get('syncs', 'the')} SYNC cycles", flush=True)  # fmt: skip
                     return 0
             else:
-                stats = run_realtime(bus, drives, duration_s=args.duration, batch_us=args.batch_us or 1000)
+                # Said once the loop is built, where Ctrl-C (or SIGTERM) already ends it with the summary.
+                stats = run_realtime(
+                    bus, drives, duration_s=args.duration, batch_us=args.batch_us or 1000,
+                    on_ready=lambda: print(announce, flush=True),
+                )  # fmt: skip
         finally:
             if freezing:
                 gc.unfreeze()

@@ -49,7 +49,7 @@ import logging
 import math
 import sys
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from types import TracebackType
 
@@ -406,6 +406,7 @@ def run_realtime(
     slack_us: int = 1000,
     rate: float = 1.0,
     switch_interval_s: float | None = DEFAULT_SWITCH_INTERVAL_S,
+    on_ready: Callable[[], None] | None = None,
 ) -> dict[str, float | int]:
     """Serve ``drives`` on ``bus`` in the calling thread until Ctrl-C, ``duration_s`` or ``stop_event``.
 
@@ -424,6 +425,9 @@ def run_realtime(
         the loop is waiting).
     batch_us, slack_us, rate, switch_interval_s
         As for :func:`serve_drives`.
+    on_ready : callable, optional
+        Called once the loop is built, just before it runs, where Ctrl-C already ends the run with its counters
+        (a command line says there that it is serving: a Ctrl-C after that message gives the summary).
 
     Returns
     -------
@@ -448,6 +452,8 @@ def run_realtime(
             )
     interrupted = 0
     try:
+        if on_ready is not None:
+            on_ready()
         loop.run(stop_event if stop_event is not None else threading.Event(), end_us)
     except KeyboardInterrupt:
         interrupted = 1

@@ -131,6 +131,22 @@ def test_run_realtime_stops_on_event(buses: tuple[can.BusABC, can.BusABC]) -> No
     assert stats["now_us"] > 0 and stats["now_us"] % 100 == 0
 
 
+def test_run_realtime_says_it_is_ready_where_ctrl_c_gives_the_counters(buses: tuple[can.BusABC, can.BusABC]) -> None:
+    drive_bus, _ = buses
+    calls: list[int] = []
+    stats = run_realtime(drive_bus, [EchoDrive(1)], duration_s=0.01, on_ready=lambda: calls.append(1))
+    assert calls == [1] and stats["now_us"] == 10_000 and stats["interrupted"] == 0
+
+    def interrupted_right_away() -> None:  # Ctrl-C (or SIGTERM) just after the command said "emulating"
+        raise KeyboardInterrupt
+
+    try:
+        stats = run_realtime(drive_bus, [EchoDrive(2)], duration_s=1.0, on_ready=interrupted_right_away)
+    except KeyboardInterrupt:  # would end pytest's whole session, not this test: turned into a failure
+        pytest.fail("a Ctrl-C right after on_ready escaped run_realtime")
+    assert stats["interrupted"] == 1 and stats["now_us"] == 0  # the counters, not an exception
+
+
 def test_run_realtime_rejects_partial_tick_duration(buses: tuple[can.BusABC, can.BusABC]) -> None:
     drive_bus, _ = buses
     with pytest.raises(ValueError, match="duration_s"):
