@@ -452,11 +452,11 @@ def _emulate(args: argparse.Namespace) -> int:
             if scenario is not None:
                 from .scenario.commands import emulate as emulate_scenario
 
-                print(announce, flush=True)
-
+                # Said once the machine is built and its loop is about to run, as for free shafts below.
                 stats = emulate_scenario(
-                    scenario, bus, time_mode=args.time_mode, duration_s=args.duration, batch_us=args.batch_us
-                )
+                    scenario, bus, time_mode=args.time_mode, duration_s=args.duration, batch_us=args.batch_us,
+                    on_ready=lambda: print(announce, flush=True),
+                )  # fmt: skip
                 if stats.get("error") is not None:
                     print(f"{PROG}: stopped at sim time {stats['now_us'] * 1e-6:.6f} s: the machine failed "
                           "(see above)", file=sys.stderr, flush=True)  # fmt: skip

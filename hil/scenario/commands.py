@@ -150,10 +150,13 @@ def emulate(
     storage: Any = None,
     out: TextIO | None = None,
     batch_us: int | None = None,
+    on_ready: Callable[[], None] | None = None,
 ) -> dict[str, Any]:
     """Serve the scenario's machine on ``bus`` until ``duration_s`` (simulated), Ctrl-C or ``stop_event``.
 
     ``batch_us`` is the real-time loop's lead (:func:`hil.serve.run_realtime`; ``None``: 1000 us, ten ticks).
+    ``on_ready`` is called once the machine is built and the loop is about to serve it, where a Ctrl-C already
+    ends the run with its summary (``stats["interrupted"]``): the place to tell a user that it is emulating.
     """
     from ..cosim import CoSimulationError, run_sync_stepped
     from ..serve import run_realtime
@@ -168,6 +171,8 @@ def emulate(
             period = scenario.host.period_us
             max_syncs = None if duration_s is None else max(1, round(duration_s * 1e6 / period))
             try:
+                if on_ready is not None:
+                    on_ready()
                 stats = dict(run_sync_stepped(bus, ports, period_us=period, max_syncs=max_syncs, stop_event=stop_event))
                 stats["interrupted"] = False
             except KeyboardInterrupt:  # Ctrl-C: the machine stops where the last SYNC left it
@@ -175,7 +180,11 @@ def emulate(
         else:
             # A lead of 1 ms: the co-simulation's quiet ticks (Scheduler.run_quiet) run in stretches of up to the
             # lead, so a cycle's quiet ticks run as one compiled call; frames still end the wait at once.
-            stats = dict(run_realtime(bus, ports, duration_s=duration_s, stop_event=stop_event, batch_us=batch_us or 1000))
+            stats = dict(
+                run_realtime(
+                    bus, ports, duration_s=duration_s, stop_event=stop_event, batch_us=batch_us or 1000, on_ready=on_ready
+                )
+            )
     except CoSimulationError as exc:
         # The mechanism left its workspace (or met a singularity): the machine cannot go on, and the drives
         # stop answering with it, as a real machine stops at a crash.

@@ -7,6 +7,7 @@ The long end-to-end runs that judge the seeds' figures are in tests/integration/
 from __future__ import annotations
 
 import json
+import threading
 import tomllib
 from pathlib import Path
 
@@ -362,3 +363,41 @@ def test_emulate_a_scenario_in_real_time_on_a_virtual_bus(capsys: pytest.Capture
     assert "overruns" in stats
     assert "held throughout" in capsys.readouterr().out
     np.testing.assert_allclose(stats["final_position_m"], [0.0, 0.0, 0.552], atol=1e-9)  # clamped at home
+
+
+@pytest.mark.parametrize("time_mode", ["realtime", "sync"])
+def test_emulate_a_scenario_says_ready_where_ctrl_c_gives_the_summary(time_mode: str, capsys: pytest.CaptureFixture[str]) -> None:
+    # `emulate --scenario` says "emulating" from on_ready: once the machine is built and its loop is about to serve
+    # it. A Ctrl-C (or SIGTERM, which the CLI turns into one) right after that message must end the run with its
+    # summary, not escape as an exception (the CLI's "interrupted", exit code 130, no summary).
+    from hil.bus import BusSpec, open_bus
+    from hil.scenario.commands import emulate
+
+    def interrupted_right_away() -> None:
+        raise KeyboardInterrupt
+
+    bus = open_bus(BusSpec("virtual", f"scenario-ready-{time_mode}"))
+    try:
+        try:
+            stats = emulate(load_scenario("rehab3"), bus, time_mode=time_mode, duration_s=1.0, on_ready=interrupted_right_away)
+        except KeyboardInterrupt:  # would end pytest's whole session, not this test: turned into a failure
+            pytest.fail("a Ctrl-C right after on_ready escaped the scenario's emulation")
+    finally:
+        bus.shutdown()
+    assert stats["interrupted"] and stats["error"] is None
+    assert "held throughout" in capsys.readouterr().out  # the machine's summary line was printed
+
+    # Called once; here it also stops the loop (no host sends SYNCs to a SYNC-stepped run).
+    calls: list[int] = []
+    stop = threading.Event()
+
+    def ready() -> None:
+        calls.append(1)
+        stop.set()
+
+    bus = open_bus(BusSpec("virtual", f"scenario-ready-count-{time_mode}"))
+    try:
+        stats = emulate(load_scenario("rehab3"), bus, time_mode=time_mode, duration_s=1.0, stop_event=stop, on_ready=ready)
+    finally:
+        bus.shutdown()
+    assert calls == [1] and not stats["interrupted"] and stats["error"] is None
