@@ -179,29 +179,39 @@ def stuff_bit_count(bits: Sequence[int]) -> int:
     return _stuff_count_of("".join("1" if bit else "0" for bit in bits))
 
 
-def _check_frame(frame: CanFrame) -> tuple[int, int, bool, bool, bytes]:
-    """Validate a classic CAN data or remote frame; return (can_id, dlc field, extended, rtr, data)."""
+def _fields(frame: CanFrame) -> tuple[int, int | None, bool, bool, bytes]:
+    """The fields that make a frame's bits, (can_id, dlc, extended, rtr, data as bytes); refuses an error frame."""
     if frame.error:
         raise ValueError("an error frame has no bit sequence of its own; only data and remote frames are sent")
-    can_id = frame.can_id
-    id_max = _EXT_ID_MAX if frame.extended else _STD_ID_MAX
-    if not 0 <= can_id <= id_max:
-        kind = "29-bit" if frame.extended else "11-bit"
+    return frame.can_id, frame.dlc, frame.extended, frame.rtr, bytes(frame.data)
+
+
+def _check_fields(
+    can_id: int, dlc: int | None, extended: bool, rtr: bool, data: bytes
+) -> tuple[int, int, bool, bool, bytes]:
+    """Validate the :func:`_fields` of a classic CAN data or remote frame; return them with the dlc field filled in."""
+    if not 0 <= can_id <= (_EXT_ID_MAX if extended else _STD_ID_MAX):
+        kind = "29-bit" if extended else "11-bit"
         raise ValueError(f"identifier {can_id:#x} does not fit an {kind} CAN identifier")
-    data = bytes(frame.data)
-    dlc = frame.length
+    if dlc is None:
+        dlc = len(data)
     if not 0 <= dlc <= 15:
         raise ValueError(f"frame {can_id:#x}: data length code {dlc} is outside 0..15")
-    if frame.rtr:
+    if rtr:
         if data:
             raise ValueError(f"remote frame {can_id:#x} carries data")
     elif len(data) > 8 or min(dlc, 8) != len(data):
         raise ValueError(f"frame {can_id:#x}: {len(data)} data bytes with data length code {dlc} (classic CAN: 0..8)")
-    return can_id, dlc, frame.extended, frame.rtr, data
+    return can_id, dlc, extended, rtr, data
 
 
-def _sequence(can_id: int, dlc: int, extended: bool, rtr: bool, data: bytes) -> tuple[int, int]:
-    """SOF to the last CRC bit as (value, number of bits), the first bit the most significant."""
+def _check_frame(frame: CanFrame) -> tuple[int, int, bool, bool, bytes]:
+    """Validate a classic CAN data or remote frame; return (can_id, dlc field, extended, rtr, data)."""
+    return _check_fields(*_fields(frame))
+
+
+def _head(can_id: int, dlc: int, extended: bool, rtr: bool) -> tuple[int, int]:
+    """SOF to the last DLC bit as (value, number of bits), the first bit the most significant."""
     if extended:
         # SOF, base identifier, SRR and IDE (recessive), extension, RTR, r1, r0.
         value = ((can_id >> 18) << 2 | 0b11) << 18 | (can_id & 0x3FFFF)
@@ -210,8 +220,12 @@ def _sequence(can_id: int, dlc: int, extended: bool, rtr: bool, data: bytes) -> 
     else:
         value = (can_id << 1 | int(rtr)) << 2  # SOF, identifier, RTR, IDE (dominant: 11-bit), r0
         length = 1 + 11 + 3
-    value = value << 4 | dlc
-    length += 4
+    return value << 4 | dlc, length + 4
+
+
+def _sequence(can_id: int, dlc: int, extended: bool, rtr: bool, data: bytes) -> tuple[int, int]:
+    """SOF to the last CRC bit as (value, number of bits), the first bit the most significant."""
+    value, length = _head(can_id, dlc, extended, rtr)
     if not rtr and data:
         value = value << (8 * len(data)) | int.from_bytes(data, "big")
         length += 8 * len(data)
@@ -243,11 +257,85 @@ def frame_bit_sequence(frame: CanFrame) -> tuple[int, ...]:
     return tuple((value >> shift) & 1 for shift in range(length - 1, -1, -1))
 
 
+# What the medium needs of every frame it is given, by table from a cached state after the head (SOF to DLC):
+# the same figures as _sequence and _stuff_count_of give bit by bit (tests/unit/hil/test_simbus_tables.py).
+
+
+def _stuff_walk(state: int, value: int, width: int) -> tuple[int, int]:
+    """Stuff bits in the ``width``-bit ``value`` (first bit the most significant) sent from stuffing ``state``.
+
+    The state between two bits is ``last << 3 | run``: the last bit on the wire (a stuff bit included) and how
+    many equal bits end there, 0 to 4 (the fifth is followed by a stuff bit, which starts a run of one); 0 before
+    SOF. Returns (stuff bits, the state after the last bit).
+    """
+    last, run = state >> 3, state & 7
+    stuff = 0
+    for shift in range(width - 1, -1, -1):
+        bit = (value >> shift) & 1
+        run = run + 1 if bit == last else 1
+        last = bit
+        if run == 5:
+            stuff += 1
+            last ^= 1
+            run = 1
+    return stuff, last << 3 | run
+
+
+def _stuff_table(width: int) -> tuple[int, ...]:
+    """:func:`_stuff_walk` of every state and ``width``-bit chunk: ``stuff << 4 | state after`` at index
+    ``state << width | chunk`` (the unused states, run 5 to 7, stay 0)."""
+    table = [0] * (16 << width)
+    for last in (0, 1):
+        for run in range(5):
+            state = last << 3 | run
+            for chunk in range(1 << width):
+                stuff, after = _stuff_walk(state, chunk, width)
+                table[state << width | chunk] = stuff << 4 | after
+    return tuple(table)
+
+
+_STUFF_BYTE: Final = _stuff_table(8)
+_STUFF_7: Final = _stuff_table(7)  # the first 7 bits of the CRC; the other 8 take _STUFF_BYTE
+
+
+def _arbitration_key(can_id: int, extended: bool, rtr: bool) -> int:
+    """An integer that orders frames as bitwise arbitration does (smaller wins).
+
+    The bits compared, most significant first: the 11-bit (base) identifier, then RTR of an 11-bit frame
+    or SRR (recessive) of a 29-bit one, then IDE, then the 18-bit extension and the RTR of a 29-bit frame.
+    """
+    if extended:
+        return (can_id >> 18) << 21 | 1 << 20 | 1 << 19 | (can_id & 0x3FFFF) << 1 | int(rtr)
+    return can_id << 21 | int(rtr) << 20
+
+
+@functools.lru_cache(maxsize=1024)
+def _head_state(can_id: int, dlc: int, extended: bool, rtr: bool) -> tuple[int, int, int, int, int]:
+    """After SOF to DLC: (bits, CRC register, stuff bits, stuffing state), and the frame's arbitration key."""
+    value, length = _head(can_id, dlc, extended, rtr)
+    stuff, state = _stuff_walk(0, value, length)
+    return length, _crc15_of(value, length), stuff, state, _arbitration_key(can_id, extended, rtr)
+
+
 @functools.lru_cache(maxsize=4096)
-def _bits_and_stuff(can_id: int, dlc: int, extended: bool, rtr: bool, data: bytes) -> tuple[int, int]:
-    value, length = _sequence(can_id, dlc, extended, rtr, data)
-    stuff = _stuff_count_of(format(value, f"0{length}b"))
-    return length + stuff + TAIL_BITS + INTERMISSION_BITS, stuff
+def _wire_figures(can_id: int, dlc: int | None, extended: bool, rtr: bool, data: bytes) -> tuple[int, int, int]:
+    """Bit times (:func:`frame_bits`), stuff bits and arbitration key of the frame with these :func:`_fields`.
+
+    Validated first (:func:`_check_fields`; a frame found in the cache has passed). From the state after the head,
+    each data byte moves the CRC register and the stuffing state on by table, and then the 15 CRC bits (7, then 8)
+    the stuffing state.
+    """
+    can_id, dlc, extended, rtr, data = _check_fields(can_id, dlc, extended, rtr, data)
+    length, crc, stuff, state, key = _head_state(can_id, dlc, extended, rtr)
+    crc_table, stuff_byte = _CRC_TABLE, _STUFF_BYTE
+    for byte in data:  # a remote frame has none
+        crc = ((crc << 8) & 0x7FFF) ^ crc_table[(crc >> 7) ^ byte]
+        step = stuff_byte[state << 8 | byte]
+        stuff += step >> 4
+        state = step & 0xF
+    step = _STUFF_7[state << 7 | crc >> 8]
+    stuff += (step >> 4) + (stuff_byte[(step & 0xF) << 8 | (crc & 0xFF)] >> 4)
+    return length + 8 * len(data) + 15 + stuff + TAIL_BITS + INTERMISSION_BITS, stuff, key
 
 
 def frame_bits(frame: CanFrame) -> int:
@@ -270,18 +358,7 @@ def frame_bits(frame: CanFrame) -> int:
     ValueError
         As :func:`frame_bit_sequence`.
     """
-    return _bits_and_stuff(*_check_frame(frame))[0]
-
-
-def _arbitration_key(frame: CanFrame) -> int:
-    """An integer that orders frames as bitwise arbitration does (smaller wins).
-
-    The bits compared, most significant first: the 11-bit (base) identifier, then RTR of an 11-bit frame
-    or SRR (recessive) of a 29-bit one, then IDE, then the 18-bit extension and the RTR of a 29-bit frame.
-    """
-    if frame.extended:
-        return (frame.can_id >> 18) << 21 | 1 << 20 | 1 << 19 | (frame.can_id & 0x3FFFF) << 1 | int(frame.rtr)
-    return frame.can_id << 21 | int(frame.rtr) << 20
+    return _wire_figures(*_fields(frame))[0]
 
 
 # -- faults -----------------------------------------------------------------------------------------
@@ -711,8 +788,7 @@ class SimBus:
         produced_ns = operator.index(now_us) * 1000
         if produced_ns < self._now_ns:
             raise ValueError(f"frame produced at {now_us} us, before the medium's time {self.now_us} us")
-        can_id, dlc, extended, rtr, data = _check_frame(frame)
-        bits, stuff = _bits_and_stuff(can_id, dlc, extended, rtr, data)
+        bits, stuff, key = _wire_figures(*_fields(frame))
         ticket = self._next_ticket
         self._next_ticket += 1
         counters = self._counters
@@ -722,7 +798,7 @@ class SimBus:
             return ticket
         ready_ns = produced_ns
         faults = self.faults
-        if faults.affected_ids is None or can_id in faults.affected_ids:
+        if faults.affected_ids is None or frame.can_id in faults.affected_ids:
             rng = self._rng
             if faults.drop_probability > 0 and rng is not None and rng.random() < faults.drop_probability:
                 counters.dropped += 1
@@ -730,7 +806,7 @@ class SimBus:
             if faults.delay_probability > 0 and rng is not None and rng.random() < faults.delay_probability:
                 counters.delayed += 1
                 ready_ns += self._delay_us() * 1000
-        entry = _Entry(ticket, frame, sender, produced_ns, bits, stuff, _arbitration_key(frame))
+        entry = _Entry(ticket, frame, sender, produced_ns, bits, stuff, key)
         heapq.heappush(self._future, (ready_ns, ticket, entry))
         waiting = len(self._future) + len(self._ready)
         if waiting > counters.peak_queue:
