@@ -730,12 +730,15 @@ class SimBus:
         self._ready: list[tuple[int, int, _Entry]] = []  # (arbitration key, ticket, entry): contending
         # (deliver_ns, ticket or -1, delivery, bits, stuff bits, production time): committed, not handed out.
         self._in_flight: deque[tuple[int, int, Delivery, int, int, int]] = deque()
+        self._on_way: set[int] = set()  # the tickets of the frames in _future, _ready and _in_flight
         self._counters = _Counters()
         self._bus_off = [(w.sender, w.start_us * 1000, w.end_us * 1000) for w in faults.bus_off]
+        self._draws_at_enqueue = faults.drop_probability > 0 or faults.delay_probability > 0
         self._scheduled_errors = deque(t * 1000 for t in faults.error_frames_at_us)
         self._next_random_error_ns: int | None = None
         if faults.error_frame_rate_hz > 0:
             self._next_random_error_ns = self._random_error_gap_ns()
+        self._error_ns = self._next_error_ns()  # the next error event, None: none (_consume_error moves it on)
 
     # -- the scheduler's interface --------------------------------------------------------------------
 
@@ -790,15 +793,15 @@ class SimBus:
             raise ValueError(f"frame produced at {now_us} us, before the medium's time {self.now_us} us")
         bits, stuff, key = _wire_figures(*_fields(frame))
         ticket = self._next_ticket
-        self._next_ticket += 1
+        self._next_ticket = ticket + 1
         counters = self._counters
         counters.enqueued += 1
-        if sender in self._offline(produced_ns):
+        if self._bus_off and sender in self._offline(produced_ns):
             counters.bus_off_discarded += 1
             return ticket
         ready_ns = produced_ns
-        faults = self.faults
-        if faults.affected_ids is None or frame.can_id in faults.affected_ids:
+        if self._draws_at_enqueue and self._affected(frame.can_id):
+            faults = self.faults
             rng = self._rng
             if faults.drop_probability > 0 and rng is not None and rng.random() < faults.drop_probability:
                 counters.dropped += 1
@@ -808,6 +811,7 @@ class SimBus:
                 ready_ns += self._delay_us() * 1000
         entry = _Entry(ticket, frame, sender, produced_ns, bits, stuff, key)
         heapq.heappush(self._future, (ready_ns, ticket, entry))
+        self._on_way.add(ticket)
         waiting = len(self._future) + len(self._ready)
         if waiting > counters.peak_queue:
             counters.peak_queue = waiting
@@ -838,31 +842,34 @@ class SimBus:
             raise ValueError(f"now_us = {now_us} lies before the medium's time {self.now_us} us")
         self._now_ns = now_ns
         self._commit_until(now_ns)
-        out: list[Delivery] = []
         in_flight = self._in_flight
+        if not in_flight or in_flight[0][0] > now_ns:
+            return []
+        out: list[Delivery] = []
         c = self._counters
+        per_id, max_latency_ns = c.per_id, c.max_latency_ns
+        on_way = self._on_way
         while in_flight and in_flight[0][0] <= now_ns:
-            deliver_ns, _, delivery, bits, stuff, produced_ns = in_flight.popleft()
+            deliver_ns, ticket, delivery, bits, stuff, produced_ns = in_flight.popleft()
             out.append(delivery)
             frame = delivery.frame
             if frame.error:
                 c.error_frames += 1
                 continue
+            on_way.remove(ticket)
             c.frames += 1
             c.bits += bits
             c.stuff_bits += stuff
-            c.per_id[frame.can_id] = c.per_id.get(frame.can_id, 0) + 1
+            can_id = frame.can_id
+            per_id[can_id] = per_id.get(can_id, 0) + 1
             latency = deliver_ns - produced_ns
-            if latency > c.max_latency_ns.get(frame.can_id, -1):
-                c.max_latency_ns[frame.can_id] = latency
+            if latency > max_latency_ns.get(can_id, -1):
+                max_latency_ns[can_id] = latency
         return out
 
     def oldest_ticket(self) -> int | None:
         """The smallest ticket of a frame still on its way (waiting, delayed or being sent); None: none."""
-        tickets = [item[1] for item in self._future]
-        tickets += [item[1] for item in self._ready]
-        tickets += [item[1] for item in self._in_flight if item[1] >= 0]
-        return min(tickets) if tickets else None
+        return min(self._on_way) if self._on_way else None
 
     def idle_until_us(self) -> int | None:
         """The last time up to which :meth:`advance` delivers nothing, if no frame is enqueued meanwhile.
@@ -885,8 +892,8 @@ class SimBus:
         if self._ready:
             bounds.append(free_ns)
         if self._future:
-            bounds.append(max(min(item[0] for item in self._future), free_ns))
-        error_ns = self._next_error_ns()
+            bounds.append(max(self._future[0][0], free_ns))  # the heap's first: the earliest ready time
+        error_ns = self._error_ns
         if error_ns is not None:
             bounds.append(max(error_ns, free_ns))
         if not bounds:
@@ -895,7 +902,7 @@ class SimBus:
 
     def pending(self) -> int:
         """Frames still on their way (waiting, delayed or being sent)."""
-        return len(self._future) + len(self._ready) + sum(1 for item in self._in_flight if item[1] >= 0)
+        return len(self._on_way)
 
     # -- figures --------------------------------------------------------------------------------------
 
@@ -1007,6 +1014,7 @@ class SimBus:
         else:
             assert random is not None
             self._next_random_error_ns = random + self._random_error_gap_ns()
+        self._error_ns = self._next_error_ns()
 
     def _offline(self, t_ns: int) -> frozenset[Sender]:
         if not self._bus_off:
@@ -1019,9 +1027,9 @@ class SimBus:
             _, ticket, entry = heapq.heappop(future)
             heapq.heappush(ready, (entry.key, ticket, entry))
 
-    def _affected(self, frame: CanFrame) -> bool:
+    def _affected(self, can_id: int) -> bool:
         ids = self.faults.affected_ids
-        return ids is None or frame.can_id in ids
+        return ids is None or can_id in ids
 
     def _commit_until(self, now_ns: int) -> None:
         """Decide every bus event that starts before ``now_ns``, in time order."""
@@ -1030,7 +1038,8 @@ class SimBus:
         counters = self._counters
         while True:
             idle_ns = self._bus_free_ns
-            self._promote(idle_ns)
+            if future and future[0][0] <= idle_ns:
+                self._promote(idle_ns)
             start: int | None
             if ready:
                 start = idle_ns
@@ -1038,7 +1047,7 @@ class SimBus:
                 start = future[0][0]
             else:
                 start = None
-            error_ns = self._next_error_ns()
+            error_ns = self._error_ns
             if error_ns is not None:
                 error_ns = max(error_ns, idle_ns)
                 if (start is None or error_ns < start) and error_ns < now_ns:
@@ -1047,11 +1056,12 @@ class SimBus:
                     continue
             if start is None or start >= now_ns:
                 return
-            self._promote(start)
+            if future and future[0][0] <= start:
+                self._promote(start)
             _, _, entry = heapq.heappop(ready)
-            offline = self._offline(start)
-            if entry.sender in offline:
+            if self._bus_off and entry.sender in self._offline(start):
                 counters.bus_off_discarded += 1
+                self._on_way.remove(entry.ticket)
                 continue
             last_error_bit = entry.bits - INTERMISSION_BITS - EOF_BITS  # SOF to ACK delimiter
             error_bit: int | None = None
@@ -1060,7 +1070,7 @@ class SimBus:
                 error_bit = (error_ns - start) // bt + 1
             elif (
                 self.faults.corrupt_probability > 0
-                and self._affected(entry.frame)
+                and self._affected(entry.frame.can_id)
                 and self._rng is not None
                 and self._rng.random() < self.faults.corrupt_probability
             ):
@@ -1072,13 +1082,13 @@ class SimBus:
 
     def _deliver(self, entry: _Entry, start_ns: int) -> None:
         bt = self.bit_time_ns
-        eof_ns = start_ns + (entry.bits - INTERMISSION_BITS) * bt
-        end_ns = start_ns + entry.bits * bt
-        frame = entry.frame
-        delivered = restamped(frame, _ceil_us(eof_ns))
-        delivery = Delivery(delivered, entry.sender, self._offline(eof_ns))
-        self._in_flight.append((eof_ns, entry.ticket, delivery, entry.bits, entry.stuff, entry.produced_ns))
-        self._record(Transmission(start_ns, end_ns, frame, entry.sender, "delivered"))
+        bits, frame, sender = entry.bits, entry.frame, entry.sender
+        eof_ns = start_ns + (bits - INTERMISSION_BITS) * bt
+        end_ns = start_ns + bits * bt
+        offline = self._offline(eof_ns) if self._bus_off else _NOBODY
+        delivery = Delivery(restamped(frame, _ceil_us(eof_ns)), sender, offline)
+        self._in_flight.append((eof_ns, entry.ticket, delivery, bits, entry.stuff, entry.produced_ns))
+        self._record(Transmission(start_ns, end_ns, frame, sender, "delivered"))
         self._bus_free_ns = end_ns
         self._counters.busy_ns += end_ns - start_ns
 
@@ -1095,6 +1105,7 @@ class SimBus:
         entry.attempts += 1
         if entry.attempts > self.faults.retransmission_limit:
             c.abandoned += 1
+            self._on_way.remove(entry.ticket)
         else:
             c.retransmissions += 1
             heapq.heappush(self._ready, (entry.key, entry.ticket, entry))
