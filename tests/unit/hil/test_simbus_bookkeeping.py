@@ -20,7 +20,9 @@ from hil.scheduler import HOST
 FAULTS = {
     "none": FaultConfig(),
     "drop-delay": FaultConfig(drop_probability=0.05, delay_probability=0.3, delay_min_us=3, delay_max_us=700),
-    "corrupt-abandon": FaultConfig(corrupt_probability=0.2, retransmission_limit=1, affected_ids=frozenset(range(0x400))),
+    "corrupt-abandon": FaultConfig(
+        corrupt_probability=0.2, retransmission_limit=1, affected_ids=frozenset(range(0x400))
+    ),
     "error-events": FaultConfig(error_frame_rate_hz=3000.0, error_frames_at_us=(0, 5, 1000, 1001, 60_000)),
     "bus-off": FaultConfig(
         bus_off=(BusOffWindow(1, 1000, 40_000), BusOffWindow(HOST, 30_000, 90_000), BusOffWindow(2, 70_000, 70_001))
