@@ -179,29 +179,39 @@ def stuff_bit_count(bits: Sequence[int]) -> int:
     return _stuff_count_of("".join("1" if bit else "0" for bit in bits))
 
 
-def _check_frame(frame: CanFrame) -> tuple[int, int, bool, bool, bytes]:
-    """Validate a classic CAN data or remote frame; return (can_id, dlc field, extended, rtr, data)."""
+def _fields(frame: CanFrame) -> tuple[int, int | None, bool, bool, bytes]:
+    """The fields that make a frame's bits, (can_id, dlc, extended, rtr, data as bytes); refuses an error frame."""
     if frame.error:
         raise ValueError("an error frame has no bit sequence of its own; only data and remote frames are sent")
-    can_id = frame.can_id
-    id_max = _EXT_ID_MAX if frame.extended else _STD_ID_MAX
-    if not 0 <= can_id <= id_max:
-        kind = "29-bit" if frame.extended else "11-bit"
+    return frame.can_id, frame.dlc, frame.extended, frame.rtr, bytes(frame.data)
+
+
+def _check_fields(
+    can_id: int, dlc: int | None, extended: bool, rtr: bool, data: bytes
+) -> tuple[int, int, bool, bool, bytes]:
+    """Validate the :func:`_fields` of a classic CAN data or remote frame; return them with the dlc field filled in."""
+    if not 0 <= can_id <= (_EXT_ID_MAX if extended else _STD_ID_MAX):
+        kind = "29-bit" if extended else "11-bit"
         raise ValueError(f"identifier {can_id:#x} does not fit an {kind} CAN identifier")
-    data = bytes(frame.data)
-    dlc = frame.length
+    if dlc is None:
+        dlc = len(data)
     if not 0 <= dlc <= 15:
         raise ValueError(f"frame {can_id:#x}: data length code {dlc} is outside 0..15")
-    if frame.rtr:
+    if rtr:
         if data:
             raise ValueError(f"remote frame {can_id:#x} carries data")
     elif len(data) > 8 or min(dlc, 8) != len(data):
         raise ValueError(f"frame {can_id:#x}: {len(data)} data bytes with data length code {dlc} (classic CAN: 0..8)")
-    return can_id, dlc, frame.extended, frame.rtr, data
+    return can_id, dlc, extended, rtr, data
 
 
-def _sequence(can_id: int, dlc: int, extended: bool, rtr: bool, data: bytes) -> tuple[int, int]:
-    """SOF to the last CRC bit as (value, number of bits), the first bit the most significant."""
+def _check_frame(frame: CanFrame) -> tuple[int, int, bool, bool, bytes]:
+    """Validate a classic CAN data or remote frame; return (can_id, dlc field, extended, rtr, data)."""
+    return _check_fields(*_fields(frame))
+
+
+def _head(can_id: int, dlc: int, extended: bool, rtr: bool) -> tuple[int, int]:
+    """SOF to the last DLC bit as (value, number of bits), the first bit the most significant."""
     if extended:
         # SOF, base identifier, SRR and IDE (recessive), extension, RTR, r1, r0.
         value = ((can_id >> 18) << 2 | 0b11) << 18 | (can_id & 0x3FFFF)
@@ -210,8 +220,12 @@ def _sequence(can_id: int, dlc: int, extended: bool, rtr: bool, data: bytes) -> 
     else:
         value = (can_id << 1 | int(rtr)) << 2  # SOF, identifier, RTR, IDE (dominant: 11-bit), r0
         length = 1 + 11 + 3
-    value = value << 4 | dlc
-    length += 4
+    return value << 4 | dlc, length + 4
+
+
+def _sequence(can_id: int, dlc: int, extended: bool, rtr: bool, data: bytes) -> tuple[int, int]:
+    """SOF to the last CRC bit as (value, number of bits), the first bit the most significant."""
+    value, length = _head(can_id, dlc, extended, rtr)
     if not rtr and data:
         value = value << (8 * len(data)) | int.from_bytes(data, "big")
         length += 8 * len(data)
@@ -243,11 +257,85 @@ def frame_bit_sequence(frame: CanFrame) -> tuple[int, ...]:
     return tuple((value >> shift) & 1 for shift in range(length - 1, -1, -1))
 
 
+# What the medium needs of every frame it is given, by table from a cached state after the head (SOF to DLC):
+# the same figures as _sequence and _stuff_count_of give bit by bit (tests/unit/hil/test_simbus_tables.py).
+
+
+def _stuff_walk(state: int, value: int, width: int) -> tuple[int, int]:
+    """Stuff bits in the ``width``-bit ``value`` (first bit the most significant) sent from stuffing ``state``.
+
+    The state between two bits is ``last << 3 | run``: the last bit on the wire (a stuff bit included) and how
+    many equal bits end there, 0 to 4 (the fifth is followed by a stuff bit, which starts a run of one); 0 before
+    SOF. Returns (stuff bits, the state after the last bit).
+    """
+    last, run = state >> 3, state & 7
+    stuff = 0
+    for shift in range(width - 1, -1, -1):
+        bit = (value >> shift) & 1
+        run = run + 1 if bit == last else 1
+        last = bit
+        if run == 5:
+            stuff += 1
+            last ^= 1
+            run = 1
+    return stuff, last << 3 | run
+
+
+def _stuff_table(width: int) -> tuple[int, ...]:
+    """:func:`_stuff_walk` of every state and ``width``-bit chunk: ``stuff << 4 | state after`` at index
+    ``state << width | chunk`` (the unused states, run 5 to 7, stay 0)."""
+    table = [0] * (16 << width)
+    for last in (0, 1):
+        for run in range(5):
+            state = last << 3 | run
+            for chunk in range(1 << width):
+                stuff, after = _stuff_walk(state, chunk, width)
+                table[state << width | chunk] = stuff << 4 | after
+    return tuple(table)
+
+
+_STUFF_BYTE: Final = _stuff_table(8)
+_STUFF_7: Final = _stuff_table(7)  # the first 7 bits of the CRC; the other 8 take _STUFF_BYTE
+
+
+def _arbitration_key(can_id: int, extended: bool, rtr: bool) -> int:
+    """An integer that orders frames as bitwise arbitration does (smaller wins).
+
+    The bits compared, most significant first: the 11-bit (base) identifier, then RTR of an 11-bit frame
+    or SRR (recessive) of a 29-bit one, then IDE, then the 18-bit extension and the RTR of a 29-bit frame.
+    """
+    if extended:
+        return (can_id >> 18) << 21 | 1 << 20 | 1 << 19 | (can_id & 0x3FFFF) << 1 | int(rtr)
+    return can_id << 21 | int(rtr) << 20
+
+
+@functools.lru_cache(maxsize=1024)
+def _head_state(can_id: int, dlc: int, extended: bool, rtr: bool) -> tuple[int, int, int, int, int]:
+    """After SOF to DLC: (bits, CRC register, stuff bits, stuffing state), and the frame's arbitration key."""
+    value, length = _head(can_id, dlc, extended, rtr)
+    stuff, state = _stuff_walk(0, value, length)
+    return length, _crc15_of(value, length), stuff, state, _arbitration_key(can_id, extended, rtr)
+
+
 @functools.lru_cache(maxsize=4096)
-def _bits_and_stuff(can_id: int, dlc: int, extended: bool, rtr: bool, data: bytes) -> tuple[int, int]:
-    value, length = _sequence(can_id, dlc, extended, rtr, data)
-    stuff = _stuff_count_of(format(value, f"0{length}b"))
-    return length + stuff + TAIL_BITS + INTERMISSION_BITS, stuff
+def _wire_figures(can_id: int, dlc: int | None, extended: bool, rtr: bool, data: bytes) -> tuple[int, int, int]:
+    """Bit times (:func:`frame_bits`), stuff bits and arbitration key of the frame with these :func:`_fields`.
+
+    Validated first (:func:`_check_fields`; a frame found in the cache has passed). From the state after the head,
+    each data byte moves the CRC register and the stuffing state on by table, and then the 15 CRC bits (7, then 8)
+    the stuffing state.
+    """
+    can_id, dlc, extended, rtr, data = _check_fields(can_id, dlc, extended, rtr, data)
+    length, crc, stuff, state, key = _head_state(can_id, dlc, extended, rtr)
+    crc_table, stuff_byte = _CRC_TABLE, _STUFF_BYTE
+    for byte in data:  # a remote frame has none
+        crc = ((crc << 8) & 0x7FFF) ^ crc_table[(crc >> 7) ^ byte]
+        step = stuff_byte[state << 8 | byte]
+        stuff += step >> 4
+        state = step & 0xF
+    step = _STUFF_7[state << 7 | crc >> 8]
+    stuff += (step >> 4) + (stuff_byte[(step & 0xF) << 8 | (crc & 0xFF)] >> 4)
+    return length + 8 * len(data) + 15 + stuff + TAIL_BITS + INTERMISSION_BITS, stuff, key
 
 
 def frame_bits(frame: CanFrame) -> int:
@@ -270,18 +358,7 @@ def frame_bits(frame: CanFrame) -> int:
     ValueError
         As :func:`frame_bit_sequence`.
     """
-    return _bits_and_stuff(*_check_frame(frame))[0]
-
-
-def _arbitration_key(frame: CanFrame) -> int:
-    """An integer that orders frames as bitwise arbitration does (smaller wins).
-
-    The bits compared, most significant first: the 11-bit (base) identifier, then RTR of an 11-bit frame
-    or SRR (recessive) of a 29-bit one, then IDE, then the 18-bit extension and the RTR of a 29-bit frame.
-    """
-    if frame.extended:
-        return (frame.can_id >> 18) << 21 | 1 << 20 | 1 << 19 | (frame.can_id & 0x3FFFF) << 1 | int(frame.rtr)
-    return frame.can_id << 21 | int(frame.rtr) << 20
+    return _wire_figures(*_fields(frame))[0]
 
 
 # -- faults -----------------------------------------------------------------------------------------
@@ -653,12 +730,15 @@ class SimBus:
         self._ready: list[tuple[int, int, _Entry]] = []  # (arbitration key, ticket, entry): contending
         # (deliver_ns, ticket or -1, delivery, bits, stuff bits, production time): committed, not handed out.
         self._in_flight: deque[tuple[int, int, Delivery, int, int, int]] = deque()
+        self._on_way: set[int] = set()  # the tickets of the frames in _future, _ready and _in_flight
         self._counters = _Counters()
         self._bus_off = [(w.sender, w.start_us * 1000, w.end_us * 1000) for w in faults.bus_off]
+        self._draws_at_enqueue = faults.drop_probability > 0 or faults.delay_probability > 0
         self._scheduled_errors = deque(t * 1000 for t in faults.error_frames_at_us)
         self._next_random_error_ns: int | None = None
         if faults.error_frame_rate_hz > 0:
             self._next_random_error_ns = self._random_error_gap_ns()
+        self._error_ns = self._next_error_ns()  # the next error event, None: none (_consume_error moves it on)
 
     # -- the scheduler's interface --------------------------------------------------------------------
 
@@ -711,18 +791,17 @@ class SimBus:
         produced_ns = operator.index(now_us) * 1000
         if produced_ns < self._now_ns:
             raise ValueError(f"frame produced at {now_us} us, before the medium's time {self.now_us} us")
-        can_id, dlc, extended, rtr, data = _check_frame(frame)
-        bits, stuff = _bits_and_stuff(can_id, dlc, extended, rtr, data)
+        bits, stuff, key = _wire_figures(*_fields(frame))
         ticket = self._next_ticket
-        self._next_ticket += 1
+        self._next_ticket = ticket + 1
         counters = self._counters
         counters.enqueued += 1
-        if sender in self._offline(produced_ns):
+        if self._bus_off and sender in self._offline(produced_ns):
             counters.bus_off_discarded += 1
             return ticket
         ready_ns = produced_ns
-        faults = self.faults
-        if faults.affected_ids is None or can_id in faults.affected_ids:
+        if self._draws_at_enqueue and self._affected(frame.can_id):
+            faults = self.faults
             rng = self._rng
             if faults.drop_probability > 0 and rng is not None and rng.random() < faults.drop_probability:
                 counters.dropped += 1
@@ -730,8 +809,9 @@ class SimBus:
             if faults.delay_probability > 0 and rng is not None and rng.random() < faults.delay_probability:
                 counters.delayed += 1
                 ready_ns += self._delay_us() * 1000
-        entry = _Entry(ticket, frame, sender, produced_ns, bits, stuff, _arbitration_key(frame))
+        entry = _Entry(ticket, frame, sender, produced_ns, bits, stuff, key)
         heapq.heappush(self._future, (ready_ns, ticket, entry))
+        self._on_way.add(ticket)
         waiting = len(self._future) + len(self._ready)
         if waiting > counters.peak_queue:
             counters.peak_queue = waiting
@@ -762,31 +842,34 @@ class SimBus:
             raise ValueError(f"now_us = {now_us} lies before the medium's time {self.now_us} us")
         self._now_ns = now_ns
         self._commit_until(now_ns)
-        out: list[Delivery] = []
         in_flight = self._in_flight
+        if not in_flight or in_flight[0][0] > now_ns:
+            return []
+        out: list[Delivery] = []
         c = self._counters
+        per_id, max_latency_ns = c.per_id, c.max_latency_ns
+        on_way = self._on_way
         while in_flight and in_flight[0][0] <= now_ns:
-            deliver_ns, _, delivery, bits, stuff, produced_ns = in_flight.popleft()
+            deliver_ns, ticket, delivery, bits, stuff, produced_ns = in_flight.popleft()
             out.append(delivery)
             frame = delivery.frame
             if frame.error:
                 c.error_frames += 1
                 continue
+            on_way.remove(ticket)
             c.frames += 1
             c.bits += bits
             c.stuff_bits += stuff
-            c.per_id[frame.can_id] = c.per_id.get(frame.can_id, 0) + 1
+            can_id = frame.can_id
+            per_id[can_id] = per_id.get(can_id, 0) + 1
             latency = deliver_ns - produced_ns
-            if latency > c.max_latency_ns.get(frame.can_id, -1):
-                c.max_latency_ns[frame.can_id] = latency
+            if latency > max_latency_ns.get(can_id, -1):
+                max_latency_ns[can_id] = latency
         return out
 
     def oldest_ticket(self) -> int | None:
         """The smallest ticket of a frame still on its way (waiting, delayed or being sent); None: none."""
-        tickets = [item[1] for item in self._future]
-        tickets += [item[1] for item in self._ready]
-        tickets += [item[1] for item in self._in_flight if item[1] >= 0]
-        return min(tickets) if tickets else None
+        return min(self._on_way) if self._on_way else None
 
     def idle_until_us(self) -> int | None:
         """The last time up to which :meth:`advance` delivers nothing, if no frame is enqueued meanwhile.
@@ -809,8 +892,8 @@ class SimBus:
         if self._ready:
             bounds.append(free_ns)
         if self._future:
-            bounds.append(max(min(item[0] for item in self._future), free_ns))
-        error_ns = self._next_error_ns()
+            bounds.append(max(self._future[0][0], free_ns))  # the heap's first: the earliest ready time
+        error_ns = self._error_ns
         if error_ns is not None:
             bounds.append(max(error_ns, free_ns))
         if not bounds:
@@ -819,7 +902,7 @@ class SimBus:
 
     def pending(self) -> int:
         """Frames still on their way (waiting, delayed or being sent)."""
-        return len(self._future) + len(self._ready) + sum(1 for item in self._in_flight if item[1] >= 0)
+        return len(self._on_way)
 
     # -- figures --------------------------------------------------------------------------------------
 
@@ -931,6 +1014,7 @@ class SimBus:
         else:
             assert random is not None
             self._next_random_error_ns = random + self._random_error_gap_ns()
+        self._error_ns = self._next_error_ns()
 
     def _offline(self, t_ns: int) -> frozenset[Sender]:
         if not self._bus_off:
@@ -943,9 +1027,9 @@ class SimBus:
             _, ticket, entry = heapq.heappop(future)
             heapq.heappush(ready, (entry.key, ticket, entry))
 
-    def _affected(self, frame: CanFrame) -> bool:
+    def _affected(self, can_id: int) -> bool:
         ids = self.faults.affected_ids
-        return ids is None or frame.can_id in ids
+        return ids is None or can_id in ids
 
     def _commit_until(self, now_ns: int) -> None:
         """Decide every bus event that starts before ``now_ns``, in time order."""
@@ -954,7 +1038,8 @@ class SimBus:
         counters = self._counters
         while True:
             idle_ns = self._bus_free_ns
-            self._promote(idle_ns)
+            if future and future[0][0] <= idle_ns:
+                self._promote(idle_ns)
             start: int | None
             if ready:
                 start = idle_ns
@@ -962,7 +1047,7 @@ class SimBus:
                 start = future[0][0]
             else:
                 start = None
-            error_ns = self._next_error_ns()
+            error_ns = self._error_ns
             if error_ns is not None:
                 error_ns = max(error_ns, idle_ns)
                 if (start is None or error_ns < start) and error_ns < now_ns:
@@ -971,11 +1056,12 @@ class SimBus:
                     continue
             if start is None or start >= now_ns:
                 return
-            self._promote(start)
+            if future and future[0][0] <= start:
+                self._promote(start)
             _, _, entry = heapq.heappop(ready)
-            offline = self._offline(start)
-            if entry.sender in offline:
+            if self._bus_off and entry.sender in self._offline(start):
                 counters.bus_off_discarded += 1
+                self._on_way.remove(entry.ticket)
                 continue
             last_error_bit = entry.bits - INTERMISSION_BITS - EOF_BITS  # SOF to ACK delimiter
             error_bit: int | None = None
@@ -984,7 +1070,7 @@ class SimBus:
                 error_bit = (error_ns - start) // bt + 1
             elif (
                 self.faults.corrupt_probability > 0
-                and self._affected(entry.frame)
+                and self._affected(entry.frame.can_id)
                 and self._rng is not None
                 and self._rng.random() < self.faults.corrupt_probability
             ):
@@ -996,13 +1082,13 @@ class SimBus:
 
     def _deliver(self, entry: _Entry, start_ns: int) -> None:
         bt = self.bit_time_ns
-        eof_ns = start_ns + (entry.bits - INTERMISSION_BITS) * bt
-        end_ns = start_ns + entry.bits * bt
-        frame = entry.frame
-        delivered = restamped(frame, _ceil_us(eof_ns))
-        delivery = Delivery(delivered, entry.sender, self._offline(eof_ns))
-        self._in_flight.append((eof_ns, entry.ticket, delivery, entry.bits, entry.stuff, entry.produced_ns))
-        self._record(Transmission(start_ns, end_ns, frame, entry.sender, "delivered"))
+        bits, frame, sender = entry.bits, entry.frame, entry.sender
+        eof_ns = start_ns + (bits - INTERMISSION_BITS) * bt
+        end_ns = start_ns + bits * bt
+        offline = self._offline(eof_ns) if self._bus_off else _NOBODY
+        delivery = Delivery(restamped(frame, _ceil_us(eof_ns)), sender, offline)
+        self._in_flight.append((eof_ns, entry.ticket, delivery, bits, entry.stuff, entry.produced_ns))
+        self._record(Transmission(start_ns, end_ns, frame, sender, "delivered"))
         self._bus_free_ns = end_ns
         self._counters.busy_ns += end_ns - start_ns
 
@@ -1019,6 +1105,7 @@ class SimBus:
         entry.attempts += 1
         if entry.attempts > self.faults.retransmission_limit:
             c.abandoned += 1
+            self._on_way.remove(entry.ticket)
         else:
             c.retransmissions += 1
             heapq.heappush(self._ready, (entry.key, entry.ticket, entry))
