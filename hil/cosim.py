@@ -99,6 +99,10 @@ DEFAULT_INTEGRATOR: Final = "midpoint"
 COSIM_INTEGRATORS: Final = {**INTEGRATORS, "midpoint": midpoint_step}
 
 _TICK_S: Final = TICK_US * 1e-6
+# A record row of the compiled quiet loop in bytes (hil.cosim_kernels.RECORD_WIDTH floats: q, qd, the motor
+# torques, the joint efforts of three joints), and where its motor torques start.
+_RECORD_ROW_BYTES: Final = 12 * 8
+_TORQUE_COLUMNS_AT: Final = 6 * 8
 _SYNC_COB_ID_DEFAULT: Final = 0x080
 
 
@@ -1049,22 +1053,20 @@ class CoSimulation:
             if ticks <= 0:
                 return 0
         n = self._n
-        pack_state, rec, _, unpack_torques = self._quiet_buffers
+        pack_state, rec, rec_bytes, unpack_torques = self._quiet_buffers
         pack_state(state, 0, *self._x, *self._theta, *self._omega, *self._alpha)  # n == 3: 15 floats
         if ticks > rec.shape[0]:  # never: a stretch ends at the next whole millisecond at the latest
             return 0
         error: BaseException | None = None
         if segment is None:
             ran = int(loop(prm, cpl, maps, state, drv, scratch, rec, ticks, self._clamped, self._step_s, _TICK_S))
-            if ran == 0:
-                return 0
-            torques: Any = self._record_quiet_rows(now_us, ran)
         else:
-            ran, torques, error = self._run_quiet_parts(now_us, ticks, segment)
-            if ran == 0:
-                if error is not None:
-                    raise error
-                return 0
+            ran, error = self._run_quiet_parts(now_us, ticks, segment)
+        if ran == 0:
+            if error is not None:
+                raise error
+            return 0
+        self._record_quiet_rows(now_us, ran)
         made = self.last_tick_frames
         for drive, row in zip(self.drives, rows):  # the rows the loop left its results in
             frames = drive.end_quiet_ticks(now_us, ran, row)  # type: ignore[attr-defined]
@@ -1075,7 +1077,7 @@ class CoSimulation:
         self._theta = values[6:9]
         self._omega = values[9:12]
         self._alpha = values[12:15]
-        self._motor_torque = list(unpack_torques(torques, 0))
+        self._motor_torque = list(unpack_torques(rec_bytes, (ran - 1) * _RECORD_ROW_BYTES + _TORQUE_COLUMNS_AT))
         self._next_tick_us = now_us + ran * TICK_US
         if error is not None:
             raise error
@@ -1083,41 +1085,33 @@ class CoSimulation:
 
     def _run_quiet_parts(
         self, now_us: int, ticks: int, segment: Callable[[int, int], int]
-    ) -> tuple[int, bytes, BaseException | None]:
-        """The compiled loop of :meth:`run_quiet_ticks` in the parts ``segment`` allows, recorded: the ticks run, the
-        last one's motor torques (the bytes of its record row's columns), and the exception ``segment`` raised."""
+    ) -> tuple[int, BaseException | None]:
+        """The compiled loop of :meth:`run_quiet_ticks` in the parts ``segment`` allows: the ticks run, and the
+        exception ``segment`` raised. Each part writes its record rows after the previous part's (a view of the
+        record buffer from there on), so that the stretch is recorded once, at its end."""
         loop, prm, cpl, maps, state, drv, scratch = self._quiet_plan
         rec = self._quiet_buffers[1]
         clamped, step_s = self._clamped, self._step_s
         ran = 0
-        torques = b""
         try:
             part = segment(now_us, ticks)
             while part > 0:
-                got = int(loop(prm, cpl, maps, state, drv, scratch, rec, part, clamped, step_s, _TICK_S))
-                if got:
-                    # A copy: the next part writes its rows over these.
-                    torques = bytes(self._record_quiet_rows(now_us + ran * TICK_US, got))
-                    ran += got
+                rows = rec[ran:] if ran else rec
+                got = int(loop(prm, cpl, maps, state, drv, scratch, rows, part, clamped, step_s, _TICK_S))
+                ran += got
                 if got < part or ran >= ticks:
                     break
                 part = segment(now_us + ran * TICK_US, ticks - ran)
         except BaseException as exc:  # the ticks that ran are taken back all the same
-            return ran, torques, exc
-        return ran, torques, None
+            return ran, exc
+        return ran, None
 
-    def _record_quiet_rows(self, start_us: int, ran: int) -> memoryview:
-        """Record the ``ran`` rows the compiled loop left from ``start_us`` on; the last one's motor torques (its
-        columns' bytes, a view of the record buffer)."""
-        rec_bytes = self._quiet_buffers[2]
-        n = self._n
-        width = 4 * n * 8  # bytes a record row
+    def _record_quiet_rows(self, start_us: int, ran: int) -> None:
+        """Record the ``ran`` rows the compiled loop left from ``start_us`` on."""
         recorder = self._recorder
         if recorder is not None:  # _Recorder.extend, without its checks (the rows are C-contiguous float64)
             recorder._times.extend(range(start_us + TICK_US, start_us + (ran + 1) * TICK_US, TICK_US))
-            recorder._rows.frombytes(rec_bytes[: ran * width])
-        last = (ran - 1) * width
-        return rec_bytes[last + 2 * n * 8 : last + 3 * n * 8]  # type: ignore[no-any-return]
+            recorder._rows.frombytes(self._quiet_buffers[2][: ran * _RECORD_ROW_BYTES])
 
     def _make_quiet_plan(self) -> tuple[Any, ...] | tuple[()]:
         """The compiled quiet loop and its buffers, or ``()`` where :meth:`run_quiet_ticks` does not apply."""
@@ -1151,6 +1145,10 @@ class CoSimulation:
         from epos.drive import QUIET_FIELDS
 
         step, prm, cpl = offered
+        if JIT_ENABLED:
+            # numba types a tuple argument element by element at every call (prm and cpl: some 50 floats, 1 us of
+            # the call's 2.5), an array once: the same floats, so the same bits. The Python loop keeps the tuples.
+            prm, cpl = np.array(prm), np.array(cpl)
         maps = np.array([[1.0 if m[0] else 0.0, m[1], m[2]] for m in self.coupling._float_maps])
         drv = np.zeros((3, QUIET_FIELDS))
         # For run_quiet_ticks: the plant's state in (x, theta, omega, alpha: 15 floats) in one call; the record rows

@@ -178,7 +178,8 @@ def commit3(
 
 # -- the loops, per plant (numba compiles a plant step into its caller: one loop per plant) ----------------------
 #
-# Parameters, the same for each: prm, cpl (tuples of float): the plant's and the coupling's kernel parameters
+# Parameters, the same for each: prm, cpl (tuples of float, or 1-d float64 arrays of the same values: what
+# CoSimulation passes the compiled loops, which numba types faster): the plant's and the coupling's kernel parameters
 # (plant.kernels.*_midpoint_step); maps (3, 3): each joint's (multiply, factor, offset) of Coupling's float maps;
 # state (15,), in and out: the plant state x (6), then the motor angles, speeds and accelerations of the last plant
 # step (CoSimulation._theta, _omega, _alpha); drv (3, QUIET_FIELDS), in and out: the drives' rows; scratch: work

@@ -309,7 +309,10 @@ def _run(monkeypatch: pytest.MonkeyPatch, name: str, quiet: bool | str, seconds:
         if quiet == "python":
             plan = cosim._make_quiet_plan()
             assert plan
-            cosim._quiet_plan = (getattr(plan[0], "py_func", plan[0]), *plan[1:])
+            # The loop's Python source on the plant's own tuples of Python floats, as under EPOS_HIL_NO_JIT (the
+            # compiled loop gets them as arrays).
+            _, prm, cpl = cosim.plant._midpoint_kernel
+            cosim._quiet_plan = (getattr(plan[0], "py_func", plan[0]), prm, cpl, *plan[3:])
         counters.append(count_quiet_ticks(cosim))
         return machine
 
