@@ -333,11 +333,12 @@ class Scheduler:
         Delivered, dropped or abandoned frames have left it; with the ideal medium the answer is
         conservative (no frame at all in transit).
         """
-        if self.medium is None:
+        medium = self.medium
+        if medium is None:
             return not self._inbox and not self._echo
-        if mark > self.medium.next_ticket:
+        if mark > medium.next_ticket:
             return False  # some are still in the inbox
-        oldest = self.medium.oldest_ticket()
+        oldest = medium.oldest_ticket()
         return oldest is None or oldest >= mark
 
     def step(self) -> None:
@@ -437,13 +438,11 @@ class Scheduler:
         """Step (a)'s second half with a timed medium: each delivery to the monitor, the drives and the sink."""
         monitor = self.monitor
         node_ids = self._node_ids
-        for delivery in deliveries:
-            frame = delivery.frame
-            offline = delivery.offline
-            origin = delivery.sender
+        receivers = self._receivers
+        for frame, origin, offline in deliveries:
             if monitor is not None:
                 monitor(frame)
-            for node_id, receive in zip(node_ids, self._receivers):
+            for node_id, receive in zip(node_ids, receivers):
                 if node_id != origin and node_id not in offline:
                     receive(frame)
             if frame.error:
@@ -459,10 +458,7 @@ class Scheduler:
         if checks is None:
             return not deliveries
         node_ids = self._node_ids
-        for delivery in deliveries:
-            frame = delivery.frame
-            origin = delivery.sender
-            offline = delivery.offline
+        for frame, origin, offline in deliveries:
             for node_id, latches_only in zip(node_ids, checks):
                 if node_id != origin and node_id not in offline and not latches_only(frame):
                     return False
@@ -571,17 +567,11 @@ class Scheduler:
         tick_us = self.tick_us
         self._deliver_timed(medium, t_us)  # (a) of the first tick, as step
         idle_until = getattr(medium, "idle_until_us", None)
+        if not callable(idle_until):
+            idle_until = None  # a medium that cannot tell: a part of one tick at a time
         # The part that ends the stretch is given when the waiting caller's frames have all left the medium.
         last_part = settle_mark is not None and self.settled(settle_mark)
         handed_us = t_us  # the last tick whose deliveries are out: if the stretch stops before it, it runs here
-
-        def ticks_to_delivery(start_us: int, ticks_left: int) -> int:
-            # Up to the next tick that delivers anything (deliveries end at their end of frame: the first tick at or
-            # after it hands them out).
-            horizon = idle_until() if callable(idle_until) else start_us
-            if horizon is None:
-                return ticks_left
-            return max(1, min(ticks_left, (horizon // tick_us + 1) * tick_us - start_us) // tick_us)
 
         def segment(start_us: int, ticks_left: int) -> int:
             nonlocal last_part, handed_us
@@ -598,7 +588,12 @@ class Scheduler:
                 last_part = settle_mark is not None and self.settled(settle_mark)
             if last_part:
                 return 1
-            return ticks_to_delivery(start_us, ticks_left)
+            # Up to the next tick that delivers anything (deliveries end at their end of frame: the first tick at or
+            # after it hands them out).
+            horizon = idle_until() if idle_until is not None else start_us
+            if horizon is None:
+                return ticks_left
+            return max(1, min(ticks_left, ((horizon // tick_us + 1) * tick_us - start_us) // tick_us))
 
         try:
             ran = int(group.run_quiet_ticks(t_us, max_ticks, segment))
