@@ -210,7 +210,7 @@ class LockstepNetwork(canopen.Network):
         start_us = scheduler.now_us
         limit_us = start_us + self.settle_limit_us
         mark = scheduler.mark()
-        while not scheduler.settled(mark):
+        while True:
             while not scheduler.settled(mark):
                 if scheduler.now_us >= limit_us:
                     raise LockstepSettleError(
@@ -225,7 +225,11 @@ class LockstepNetwork(canopen.Network):
                     (limit_us - scheduler.now_us) // scheduler.tick_us, through_deliveries=True, settle_mark=mark
                 ):
                     scheduler.step()
-            mark = scheduler.mark()
+            # Settled: again if the drives queued frames meanwhile (no new frame, no new mark: the same answer).
+            newer = scheduler.mark()
+            if newer == mark:
+                break
+            mark = newer
         if scheduler.now_us < start_us + self.response_time_us:
             scheduler.run_until(start_us + self.response_time_us)
 
