@@ -667,8 +667,8 @@ class Scheduler:
         }
 
 
-def _first(item: tuple[int, CanFrame]) -> int:
-    return item[0]
+#: The first item of a pair (the node ID of a ``(node_id, frame)``), a sort key.
+_first: Final = operator.itemgetter(0)
 
 
 def restamped(frame: CanFrame, t_us: int) -> CanFrame:

@@ -154,7 +154,7 @@ class LockstepNetwork(canopen.Network):
             for tap in self.taps:
                 tap(frame)
             scheduler.inject(frame)
-            scheduler.run_for(self.response_time_us)
+            scheduler.run_until(scheduler.now_us + self.response_time_us)  # a whole number of ticks (checked)
             return
         scheduler.inject(frame)
         self._settle(frame)
