@@ -1090,14 +1090,13 @@ class CoSimulation:
         exception ``segment`` raised. Each part writes its record rows after the previous part's (a view of the
         record buffer from there on), so that the stretch is recorded once, at its end."""
         loop, prm, cpl, maps, state, drv, scratch = self._quiet_plan
-        rec = self._quiet_buffers[1]
+        records_from = self._quiet_records_from
         clamped, step_s = self._clamped, self._step_s
         ran = 0
         try:
             part = segment(now_us, ticks)
             while part > 0:
-                rows = rec[ran:] if ran else rec
-                got = int(loop(prm, cpl, maps, state, drv, scratch, rows, part, clamped, step_s, _TICK_S))
+                got = int(loop(prm, cpl, maps, state, drv, scratch, records_from[ran], part, clamped, step_s, _TICK_S))
                 ran += got
                 if got < part or ran >= ticks:
                     break
@@ -1153,11 +1152,13 @@ class CoSimulation:
         drv = np.zeros((3, QUIET_FIELDS))
         # For run_quiet_ticks: the plant's state in (x, theta, omega, alpha: 15 floats) in one call; the record rows
         # (a stretch ends at the next whole millisecond at the latest: 10 ticks at most), their bytes, and the motor
-        # torques of one of them (columns 6-8).
+        # torques of one of them (columns 6-8); for _run_quiet_parts, a view of the rows from each row on (where a
+        # part writes after the previous parts' rows).
         rec = np.zeros((1000 // TICK_US, 12))
         self._quiet_buffers = (
             struct.Struct("=15d").pack_into, rec, memoryview(rec).cast("B"), struct.Struct("=3d").unpack_from,
         )  # fmt: skip
+        self._quiet_records_from = tuple(rec[k:] for k in range(len(rec)))
         return (loop, prm, cpl, maps, np.zeros(15), drv, np.zeros_like(drv))
 
     def _derivatives_floats(self, t_s: float, x: list[float], motor_torque: Sequence[float]) -> list[float]:
