@@ -409,8 +409,8 @@ class EposDrive:
         self._control_ids = frozenset(
             {NMT_COB_ID, self._sdo_rx_id, *range(NMT_ERROR_CONTROL_BASE + 1, NMT_ERROR_CONTROL_BASE + 128)}
         )
-        # `_wanted_ids`: the SYNC identifier and PDO identifiers it was found for, and the set.
-        self._wanted: tuple[int, frozenset[int], frozenset[int]] = (-1, frozenset(), frozenset())
+        # `_wanted_ids`: the store revision and PDO identifiers it was found for, and the SYNC identifier with the set.
+        self._wanted: tuple[int, frozenset[int], tuple[int, frozenset[int]]] = (-1, frozenset(), (-1, frozenset()))
         # Stored values the 10 kHz tick uses, cached per store revision (`_refresh_tick_parameters`).
         self._tick_revision = -1
         self._read_tick_values = self.store.stored_reader(_TICK_KEYS)
@@ -1025,14 +1025,15 @@ class EposDrive:
         if frame.extended or frame.error:
             return True
         can_id = frame.can_id
-        if can_id not in self._wanted_ids():
+        sync_id, wanted = self._wanted_ids()
+        if can_id not in wanted:
             return True
         if can_id in self._control_ids:
             return False
         state = self.nmt.state
         if state is _NMT_STOPPED:
             return True
-        if can_id == self._sync_id() and not frame.rtr:
+        if can_id == sync_id and not frame.rtr:
             return len(frame.data) > 1 or state is not _NMT_OPERATIONAL
         if state is _NMT_OPERATIONAL and can_id in self.pdo.can_ids:
             return self.pdo.latches_only(frame)
@@ -1183,7 +1184,8 @@ class EposDrive:
         out.append(CanFrame(NMT_ERROR_CONTROL_BASE + self.node_id, b"\x00", timestamp_us=now_us))
         self.heartbeat.start(now_us)
 
-    def _dispatch(self, frame: CanFrame, now_us: int, out: list[CanFrame]) -> None:
+    def _dispatch(self, frame: CanFrame, sync_id: int, now_us: int, out: list[CanFrame]) -> None:
+        """Take one frame in (``sync_id``: the SYNC identifier now, from :meth:`_wanted_ids`)."""
         state = self.nmt.state
         if frame.extended or frame.error:
             self.frames_ignored += 1
@@ -1219,7 +1221,7 @@ class EposDrive:
             return
         if state is _NMT_STOPPED:
             return
-        if can_id == self._sync_id() and not frame.rtr:
+        if can_id == sync_id and not frame.rtr:
             # CiA 301: a SYNC carries no data, or 1 byte with the SYNC counter.
             # EPOS2-UNCONFIRMED: a frame of 2..8 bytes on the SYNC COB-ID is not a SYNC and is ignored without
             # EMCY (the EPOS2 has no 0x1019 and its error table no 0x8240 "unexpected SYNC data length").
@@ -1229,7 +1231,7 @@ class EposDrive:
                 out.extend(self.pdo.on_sync(now_us))
             return
         if state is _NMT_OPERATIONAL and can_id in self.pdo.can_ids:  # pdo.handles(frame), the flags checked above
-            self.pdo.receive(frame)
+            self.pdo.receive_operational(frame)  # receive(frame), the flags and the NMT state checked above
             return
         self.frames_ignored += 1
 
@@ -1246,16 +1248,25 @@ class EposDrive:
             inbound.clear()
         # Most frames are other nodes' PDOs, which `_dispatch` only counts as ignored: those are counted here, from
         # the identifiers it would look at (kept for the SYNC identifier and the PDO configuration they come from).
-        # A frame it handles may change either, so that the set is looked at again after each.
+        # A frame it handles may change either, so that the set is looked at again after each (a look that costs
+        # one comparison while the store and the PDO configuration stay as they were: a latched RxPDO, say).
         dispatch = self._dispatch
         nmt = self.nmt
-        wanted = self._wanted_ids()
+        store = self.store
+        pdo = self.pdo
+        sync_id, wanted = self._wanted_ids()
+        revision, can_ids = store.revision, pdo.can_ids
+        ignored = 0  # added at the end: nothing `_dispatch` does reads the count
         for frame in due:
             if frame.can_id in wanted or frame.extended or frame.error:
-                dispatch(frame, now_us, out)
-                wanted = self._wanted_ids()
+                dispatch(frame, sync_id, now_us, out)
+                if store.revision != revision or pdo.can_ids is not can_ids:
+                    sync_id, wanted = self._wanted_ids()
+                    revision, can_ids = store.revision, pdo.can_ids
             elif nmt.state is not _NMT_STOPPED:  # stopped, `_dispatch` does not count them
-                self.frames_ignored += 1
+                ignored += 1
+        if ignored:
+            self.frames_ignored += ignored
 
     def _sync_id(self) -> int:
         """The SYNC COB-ID (0x1005's 11 bits): cached with the tick's stored values, read while they are stale."""
@@ -1263,16 +1274,21 @@ class EposDrive:
             return self._sync_can_id
         return int(self.store.stored(_OD_COB_ID_SYNC)) & 0x7FF
 
-    def _wanted_ids(self) -> frozenset[int]:
-        """The identifiers `_dispatch` does more with than count the frame as ignored (the NMT state aside)."""
+    def _wanted_ids(self) -> tuple[int, frozenset[int]]:
+        """The SYNC identifier, and the identifiers `_dispatch` does more with than count the frame as ignored (the
+        NMT state aside): kept for the store revision and the PDO identifiers they were found for, and the set for
+        the SYNC identifier and PDO identifiers it was made of (most changes of the store leave 0x1005 as it was)."""
         can_ids = self.pdo.can_ids
-        sync_id = self._sync_id()
+        revision = self.store.revision
         cached = self._wanted
-        if cached[0] == sync_id and cached[1] is can_ids:
+        if cached[0] == revision and cached[1] is can_ids:
             return cached[2]
-        wanted = self._control_ids | can_ids | {sync_id}
-        self._wanted = (sync_id, can_ids, wanted)
-        return wanted
+        sync_id = self._sync_id()
+        found = cached[2]
+        if found[0] != sync_id or cached[1] is not can_ids:
+            found = (sync_id, self._control_ids | can_ids | {sync_id})
+        self._wanted = (revision, can_ids, found)
+        return found
 
     def _tick_to_port(self, now_us: int, out: list[CanFrame]) -> None:
         """Steps 1-6 of the tick at ``now_us`` (module docstring): up to the mechanical port."""

@@ -464,6 +464,11 @@ class PdoService:
                 return
         elif not self._operational:
             return
+        self.receive_operational(frame)
+
+    def receive_operational(self, frame: CanFrame) -> None:
+        """:meth:`receive` for a caller that has checked that ``frame`` is neither extended nor an error frame and
+        that the node is in NMT Operational (the drive's frame path)."""
         can_id = frame.can_id
         rx = self._rx_by_id.get(can_id)
         if rx is not None:

@@ -264,6 +264,26 @@ def test_sync_cob_id_changed_by_an_unchecked_write_is_seen_by_the_next_frame() -
     assert len(frames) == 1 and drive.frames_ignored == 1
 
 
+def test_identifiers_changed_by_a_frame_are_seen_by_the_next_frame_of_the_same_tick() -> None:
+    drive, t = _drive(rx_words=(0x20300010,))
+    drive.store.set(0x1005, 0, 0x0A1)  # unchecked: the SYNC on 0x0A1 until a reset communication reloads 0x1005
+    drive.store.sdo_write(0x1400, 1, (0x80000201).to_bytes(4, "little"))  # and RxPDO 1 not valid until then
+    ignored = drive.frames_ignored
+    for frame in (
+        CanFrame(SYNC_ID, b""),  # no SYNC now: counted
+        CanFrame(0x201, b"\x10\x00"),  # no PDO now: counted
+        CanFrame(0x000, bytes([0x82, 1])),  # reset communication: SYNC on 0x080, RxPDO 1 on 0x201 again
+        CanFrame(0x000, bytes([0x01, 1])),  # start
+        CanFrame(SYNC_ID, b""),  # a SYNC
+        CanFrame(0x201, b"\x10\x00"),  # an RxPDO (asynchronous after the reset: applied in this tick)
+        CanFrame(0x0A1, b""),  # nothing: counted
+    ):
+        drive.receive(CanFrame(frame.can_id, frame.data, timestamp_us=t))
+    drive.advance(t)
+    assert drive.frames_ignored - ignored == 3
+    assert drive.store.get(0x6040) == 0x0010
+
+
 def test_the_sync_cob_id_wins_over_a_pdo_on_the_same_identifier() -> None:
     drive, t = _drive(rx_words=(0x20300010,), tx_words=(0x60650020,), rx_sync=False)
     drive.store.set(0x1005, 0, 0x201)  # unchecked: SYNC on RxPDO 1's identifier
