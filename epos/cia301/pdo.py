@@ -386,6 +386,8 @@ class PdoService:
         self._rx_by_id: dict[int, tuple[int, int, bool]] = {}
         self._rx_unpack: tuple[Callable[[bytes], tuple[int, ...]] | None, ...] = ()
         self._tx_codecs: tuple[_TxCodec, ...] = ()
+        # The event-driven TPDOs with the set of the (index, subindex) they map (`idle_through`).
+        self._event_keys: tuple[tuple[Tpdo, frozenset[tuple[int, int]]], ...] = ()
         # Per TPDO the function that samples its payload (`_sampler`), and the synchronous TPDOs with their CAN-IDs
         # and those functions; bound again when the store's readers change (`_bind_getters`).
         self._tx_samplers: tuple[Callable[[], bytes], ...] = ()
@@ -623,12 +625,16 @@ class PdoService:
             return False
         if not operational:
             return not self._operational and not self._sync_rx
-        for tpdo in self._event_tpdos:
-            if tpdo.change_pending or tpdo.last_data is None:
+        watched = self._event_keys
+        if not watched:
+            return True
+        if self._getters_revision != self._store.readers_revision:
+            self._bind_getters()
+        samplers = self._tx_samplers
+        for tpdo, keys in watched:
+            if tpdo.change_pending or tpdo.last_data is None or not keys <= stable:
                 return False
-            if any((index, subindex) not in stable for index, subindex, _, _ in self._tx_layouts[tpdo.number - 1]):
-                return False
-            if self._sample(tpdo) != tpdo.last_data:
+            if samplers[tpdo.number - 1]() != tpdo.last_data:  # _sample(tpdo), the readers bound above
                 return False
         return True
 
@@ -845,6 +851,7 @@ class PdoService:
             keys = tuple((index, subindex) for index, subindex, _, _ in layout)
             codecs.append(_TxCodec(keys, formats, None if tx_struct is None else tx_struct.pack))
         self._tx_codecs = tuple(codecs)
+        self._event_keys = tuple((tpdo, frozenset(self._tx_codecs[tpdo.number - 1].keys)) for tpdo in self._event_tpdos)
         self._bind_getters()
         self.can_ids = frozenset(self._rpdo_by_id) | frozenset(self._tpdo_by_id)
 
