@@ -887,7 +887,7 @@ class EposDrive:
         if self._quick_stop_ramp is not None:
             return 0
         sdo = self.sdo
-        if self.nmt.commands_pending or sdo.requests_pending or sdo.transfer_open or self.emcy.pending:
+        if self.nmt.commands_pending or sdo.has_work or self.emcy.pending:
             return 0
         revision = self.store.revision
         if revision != self._tick_revision:
@@ -1268,12 +1268,6 @@ class EposDrive:
         if ignored:
             self.frames_ignored += ignored
 
-    def _sync_id(self) -> int:
-        """The SYNC COB-ID (0x1005's 11 bits): cached with the tick's stored values, read while they are stale."""
-        if self._tick_revision == self.store.revision:
-            return self._sync_can_id
-        return int(self.store.stored(_OD_COB_ID_SYNC)) & 0x7FF
-
     def _wanted_ids(self) -> tuple[int, frozenset[int]]:
         """The SYNC identifier, and the identifiers `_dispatch` does more with than count the frame as ignored (the
         NMT state aside): kept for the store revision and the PDO identifiers they were found for, and the set for
@@ -1283,7 +1277,11 @@ class EposDrive:
         cached = self._wanted
         if cached[0] == revision and cached[1] is can_ids:
             return cached[2]
-        sync_id = self._sync_id()
+        # The SYNC COB-ID (0x1005's 11 bits): cached with the tick's stored values, read while they are stale.
+        if self._tick_revision == revision:
+            sync_id = self._sync_can_id
+        else:
+            sync_id = int(self.store.stored(_OD_COB_ID_SYNC)) & 0x7FF
         found = cached[2]
         if found[0] != sync_id or cached[1] is not can_ids:
             found = (sync_id, self._control_ids | can_ids | {sync_id})
@@ -1305,7 +1303,7 @@ class EposDrive:
 
         # The SDO server has work only with a request latched or a transfer open (its time-out).
         sdo = self.sdo
-        if sdo.requests_pending or sdo.transfer_open:
+        if sdo.has_work:
             out.extend(sdo.advance(now_us, enabled=self.nmt.state is not _NMT_STOPPED))
 
         nmt = self.nmt

@@ -264,6 +264,12 @@ class SdoServer:
         """Whether requests are latched and wait for :meth:`advance` (or :meth:`process_requests`)."""
         return bool(self._requests)
 
+    @property
+    def has_work(self) -> bool:
+        """Whether :meth:`advance` has anything to do: ``requests_pending or transfer_open`` (a transfer's time-out),
+        in one look for a caller that asks at every tick."""
+        return bool(self._requests) or self._transfer is not None
+
     def process_requests(self, now_us: int, *, enabled: bool = True) -> list[CanFrame]:
         """Answer the requests latched so far, without checking the transfer timeout.
 

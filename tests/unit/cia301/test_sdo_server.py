@@ -680,3 +680,25 @@ def test_process_requests_answers_latched_requests_without_the_timeout() -> None
     assert server.transfer_open
     assert [f.data[0] for f in server.advance(5_000)] == [0x80]
     assert not server.transfer_open
+
+
+def test_has_work_is_requests_pending_or_transfer_open() -> None:
+    server = SdoServer(ObjectStore(make_spec()), NODE_ID, timeout_us=1_000)
+
+    def check() -> None:
+        assert server.has_work is (server.requests_pending or server.transfer_open)
+
+    check()
+    assert not server.has_work
+    server.receive(CanFrame(RX, bytes.fromhex("40 08 10 00 00 00 00 00")))  # a request: a segmented upload
+    check()
+    server.advance(STEP_US)  # answered, the transfer open
+    check()
+    assert server.has_work
+    server.receive(CanFrame(RX, bytes.fromhex("60 00 00 00 00 00 00 00")))  # a segment, with the transfer open
+    check()
+    server.advance(2 * STEP_US)
+    check()
+    server.advance(5_000)  # timed out
+    check()
+    assert not server.has_work
