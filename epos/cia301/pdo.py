@@ -353,7 +353,8 @@ class PdoService:
     Notes
     -----
     Per base tick the drive calls, in this order: :meth:`receive` for each frame that
-    :meth:`handles` accepts, :meth:`on_sync` when a SYNC is consumed in Operational (at its
+    :meth:`handles` accepts (:meth:`receive_operational`, having checked the frame and the NMT
+    state itself), :meth:`on_sync` when a SYNC is consumed in Operational (at its
     place among the received frames), :meth:`on_enter_operational` if NMT Start was carried
     out, then :meth:`advance`. Parameter writes take effect at
     once: each write to a PDO record re-reads that PDO from the store.
