@@ -70,7 +70,7 @@ import math
 import struct
 from collections.abc import MutableSequence, Sequence
 from dataclasses import dataclass, field
-from operator import is_
+from operator import attrgetter, is_
 from typing import Final
 
 from canopen_dict import load_dictionary
@@ -218,6 +218,7 @@ def _is_float64_buffer(row: object) -> bool:
 # quiet ticks only with the I2t limit (the caller stops before that tick).
 _QUIET_STABLE_OBJECTS: Final = frozenset({(int(ODIndex.STATUSWORD), 0)})
 _SLOW_TICK_S = SLOW_TICK_US * 1e-6
+_TIMESTAMP_US = attrgetter("timestamp_us")  # `_take_inbound`: the latest stamp of the latched frames in one C call
 _LIMIT_BITS = NEGATIVE_LIMIT_BIT | POSITIVE_LIMIT_BIT
 _INT32_MASK = 0xFFFFFFFF
 _UINT32_OFF = 0xFFFFFFFF  # 0x6065 / 0x6067: this value switches the check off
@@ -1236,13 +1237,13 @@ class EposDrive:
         self.frames_ignored += 1
 
     def _take_inbound(self, now_us: int, out: list[CanFrame]) -> None:
-        """Dispatch the latched frames due at ``now_us`` (stamped no later), in arrival order; later ones wait."""
+        """Dispatch the latched frames due at ``now_us`` (stamped no later), in arrival order; later ones wait.
+
+        Called with frames latched (``_inbound`` not empty)."""
         inbound = self._inbound  # changed in place only: `receive` may be its append (__init__)
-        for frame in inbound:
-            if frame.timestamp_us > now_us:
-                due = [f for f in inbound if f.timestamp_us <= now_us]
-                inbound[:] = [f for f in inbound if f.timestamp_us > now_us]
-                break
+        if max(map(_TIMESTAMP_US, inbound)) > now_us:
+            due = [f for f in inbound if f.timestamp_us <= now_us]
+            inbound[:] = [f for f in inbound if f.timestamp_us > now_us]
         else:
             due = inbound.copy()
             inbound.clear()
@@ -1257,13 +1258,15 @@ class EposDrive:
         sync_id, wanted = self._wanted_ids()
         revision, can_ids = store.revision, pdo.can_ids
         ignored = 0  # added at the end: nothing `_dispatch` does reads the count
+        counting = nmt.state is not _NMT_STOPPED  # stopped, `_dispatch` does not count them; only it changes the state
         for frame in due:
             if frame.can_id in wanted or frame.extended or frame.error:
                 dispatch(frame, sync_id, now_us, out)
+                counting = nmt.state is not _NMT_STOPPED
                 if store.revision != revision or pdo.can_ids is not can_ids:
                     sync_id, wanted = self._wanted_ids()
                     revision, can_ids = store.revision, pdo.can_ids
-            elif nmt.state is not _NMT_STOPPED:  # stopped, `_dispatch` does not count them
+            elif counting:
                 ignored += 1
         if ignored:
             self.frames_ignored += ignored

@@ -264,6 +264,22 @@ def test_sync_cob_id_changed_by_an_unchecked_write_is_seen_by_the_next_frame() -
     assert len(frames) == 1 and drive.frames_ignored == 1
 
 
+def test_frames_stamped_later_wait_for_their_tick_and_the_others_keep_arrival_order() -> None:
+    drive, t = _drive(rx_words=(0x20300010,), rx_sync=False)  # an asynchronous RxPDO of 0x2030
+
+    def rxpdo(value: int, at_us: int) -> CanFrame:
+        return CanFrame(0x201, value.to_bytes(2, "little", signed=True), timestamp_us=at_us)
+
+    for frame in (rxpdo(300, t + 2 * TICK_US), rxpdo(100, t), rxpdo(250, t + TICK_US), rxpdo(200, t)):
+        drive.receive(frame)
+    drive.advance(t)
+    assert drive.store.get(0x2030) == 200  # the last of those due, applied in arrival order
+    drive.advance(t + TICK_US)
+    assert drive.store.get(0x2030) == 250
+    drive.advance(t + 2 * TICK_US)
+    assert drive.store.get(0x2030) == 300
+
+
 def test_identifiers_changed_by_a_frame_are_seen_by_the_next_frame_of_the_same_tick() -> None:
     drive, t = _drive(rx_words=(0x20300010,))
     drive.store.set(0x1005, 0, 0x0A1)  # unchecked: the SYNC on 0x0A1 until a reset communication reloads 0x1005
