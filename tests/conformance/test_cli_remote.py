@@ -39,6 +39,9 @@ pytestmark = pytest.mark.interop
 REPO_ROOT = Path(__file__).resolve().parents[2]
 NODE_IDS = (1, 2)
 START_TIMEOUT_S = 8.0  # the emulator process imports numpy, scipy and python-can: well under a second here
+# A scenario's emulator says "emulating" once its machine is built; in a fresh checkout that first compiles the
+# plant's and the co-simulation's numba kernels (about 15 s here on an idle machine; 1.5 s once they are cached).
+SCENARIO_START_TIMEOUT_S = 120.0
 STOP_TIMEOUT_S = 5.0
 WAIT_S = 3.0
 SAVE = 0x65766173  # 'save' on 0x1010

@@ -25,7 +25,7 @@ from hil.scenario import load_scenario
 from hil.scenario.build import build_host
 from hil.scenario.run import run_lockstep
 
-from ..conformance.test_cli_remote import REPO_ROOT, START_TIMEOUT_S, CliProcess, _env, _free_port
+from ..conformance.test_cli_remote import REPO_ROOT, SCENARIO_START_TIMEOUT_S, CliProcess, _env, _free_port
 
 pytestmark = pytest.mark.realtime
 
@@ -46,7 +46,7 @@ def test_emulator_and_host_processes_in_real_time_track_like_lockstep(tmp_path: 
         tmp_path / "emulator-stderr.txt",
     )
     try:
-        line = emulator.wait_for_line("emulating", START_TIMEOUT_S)
+        line = emulator.wait_for_line("emulating", SCENARIO_START_TIMEOUT_S)
         assert "scenario rehab3 (realtime)" in line
         out = tmp_path / "host"
         done = subprocess.run(
