@@ -99,9 +99,11 @@ DEFAULT_INTEGRATOR: Final = "midpoint"
 COSIM_INTEGRATORS: Final = {**INTEGRATORS, "midpoint": midpoint_step}
 
 _TICK_S: Final = TICK_US * 1e-6
-# A record row of the compiled quiet loop in bytes (hil.cosim_kernels.RECORD_WIDTH floats: q, qd, the motor
-# torques, the joint efforts of three joints), and where its motor torques start.
-_RECORD_ROW_BYTES: Final = 12 * 8
+# A record row of the compiled quiet loop: q, qd, the motor torques, the joint efforts of three joints
+# (hil.cosim_kernels.RECORD_WIDTH, not imported here, where numba is not loaded yet: _make_quiet_plan checks it);
+# its bytes, and where its motor torques start.
+_RECORD_COLUMNS: Final = 12
+_RECORD_ROW_BYTES: Final = _RECORD_COLUMNS * 8
 _TORQUE_COLUMNS_AT: Final = 6 * 8
 _SYNC_COB_ID_DEFAULT: Final = 0x080
 
@@ -1154,7 +1156,9 @@ class CoSimulation:
         # (a stretch ends at the next whole millisecond at the latest: 10 ticks at most), their bytes, and the motor
         # torques of one of them (columns 6-8); for _run_quiet_parts, a view of the rows from each row on (where a
         # part writes after the previous parts' rows).
-        rec = np.zeros((1000 // TICK_US, 12))
+        if cosim_kernels.RECORD_WIDTH != _RECORD_COLUMNS:
+            raise RuntimeError(f"the quiet loops record {cosim_kernels.RECORD_WIDTH} columns, not {_RECORD_COLUMNS}")
+        rec = np.zeros((1000 // TICK_US, _RECORD_COLUMNS))
         self._quiet_buffers = (
             struct.Struct("=15d").pack_into, rec, memoryview(rec).cast("B"), struct.Struct("=3d").unpack_from,
         )  # fmt: skip

@@ -796,7 +796,7 @@ class SimBus:
         self._next_ticket = ticket + 1
         counters = self._counters
         counters.enqueued += 1
-        if self._bus_off and sender in self._offline(produced_ns):
+        if sender in self._offline(produced_ns):
             counters.bus_off_discarded += 1
             return ticket
         ready_ns = produced_ns
@@ -1059,7 +1059,7 @@ class SimBus:
             if future and future[0][0] <= start:
                 self._promote(start)
             _, _, entry = heapq.heappop(ready)
-            if self._bus_off and entry.sender in self._offline(start):
+            if entry.sender in self._offline(start):
                 counters.bus_off_discarded += 1
                 self._on_way.remove(entry.ticket)
                 continue
@@ -1085,8 +1085,7 @@ class SimBus:
         bits, frame, sender = entry.bits, entry.frame, entry.sender
         eof_ns = start_ns + (bits - INTERMISSION_BITS) * bt
         end_ns = start_ns + bits * bt
-        offline = self._offline(eof_ns) if self._bus_off else _NOBODY
-        delivery = Delivery(restamped(frame, _ceil_us(eof_ns)), sender, offline)
+        delivery = Delivery(restamped(frame, _ceil_us(eof_ns)), sender, self._offline(eof_ns))
         self._in_flight.append((eof_ns, entry.ticket, delivery, bits, entry.stuff, entry.produced_ns))
         self._record(Transmission(start_ns, end_ns, frame, sender, "delivered"))
         self._bus_free_ns = end_ns
