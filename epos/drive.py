@@ -218,7 +218,6 @@ def _is_float64_buffer(row: object) -> bool:
 # quiet ticks only with the I2t limit (the caller stops before that tick).
 _QUIET_STABLE_OBJECTS: Final = frozenset({(int(ODIndex.STATUSWORD), 0)})
 _SLOW_TICK_S = SLOW_TICK_US * 1e-6
-_TIMESTAMP_US = attrgetter("timestamp_us")  # `_take_inbound`: the latest stamp of the latched frames in one C call
 _LIMIT_BITS = NEGATIVE_LIMIT_BIT | POSITIVE_LIMIT_BIT
 _INT32_MASK = 0xFFFFFFFF
 _UINT32_OFF = 0xFFFFFFFF  # 0x6065 / 0x6067: this value switches the check off
@@ -1239,34 +1238,67 @@ class EposDrive:
     def _take_inbound(self, now_us: int, out: list[CanFrame]) -> None:
         """Dispatch the latched frames due at ``now_us`` (stamped no later), in arrival order; later ones wait.
 
-        Called with frames latched (``_inbound`` not empty)."""
+        Called with frames latched (``_inbound`` not empty). What :meth:`_dispatch` would do with each, with the
+        host cycle's frames handled here without its call: a frame on no identifier it looks at (``_wanted_ids``)
+        is counted as ignored, and in NMT Operational a SYNC of at most one byte (:meth:`PdoService.on_sync`) and a
+        data frame or remote request on a PDO identifier (:meth:`PdoService.receive_operational`) go straight to
+        the PDO service, once the fixed identifiers (``_control_ids``) are ruled out; every other frame (NMT, error
+        control, SDO, extended, error and remote SYNC frames, any frame outside Operational) goes through
+        ``_dispatch``.
+        """
         inbound = self._inbound  # changed in place only: `receive` may be its append (__init__)
-        if max(map(_TIMESTAMP_US, inbound)) > now_us:
-            due = [f for f in inbound if f.timestamp_us <= now_us]
-            inbound[:] = [f for f in inbound if f.timestamp_us > now_us]
+        # Usually every frame latched is due (a loop that stops at the first one that is not costs less than max()
+        # over the stamps for the few frames of a tick).
+        for frame in inbound:
+            if frame.timestamp_us > now_us:
+                due = [f for f in inbound if f.timestamp_us <= now_us]
+                inbound[:] = [f for f in inbound if f.timestamp_us > now_us]
+                break
         else:
             due = inbound.copy()
             inbound.clear()
-        # Most frames are other nodes' PDOs, which `_dispatch` only counts as ignored: those are counted here, from
-        # the identifiers it would look at (kept for the SYNC identifier and the PDO configuration they come from).
-        # A frame it handles may change either, so that the set is looked at again after each (a look that costs
-        # one comparison while the store and the PDO configuration stay as they were: a latched RxPDO, say).
-        dispatch = self._dispatch
+        # The identifiers are kept for the SYNC identifier and the PDO configuration they come from. A frame handled
+        # may change either, so that they are looked at again before the next frame (a look that costs one
+        # comparison while the store and the PDO configuration stay as they were: after a latched RxPDO, say).
         nmt = self.nmt
         store = self.store
         pdo = self.pdo
+        control_ids = self._control_ids
         sync_id, wanted = self._wanted_ids()
         revision, can_ids = store.revision, pdo.can_ids
+        stale = False
         ignored = 0  # added at the end: nothing `_dispatch` does reads the count
-        counting = nmt.state is not _NMT_STOPPED  # stopped, `_dispatch` does not count them; only it changes the state
+        state = nmt.state  # only `_dispatch` changes it
         for frame in due:
-            if frame.can_id in wanted or frame.extended or frame.error:
-                dispatch(frame, sync_id, now_us, out)
-                counting = nmt.state is not _NMT_STOPPED
-                if store.revision != revision or pdo.can_ids is not can_ids:
-                    sync_id, wanted = self._wanted_ids()
-                    revision, can_ids = store.revision, pdo.can_ids
-            elif counting:
+            if stale:
+                sync_id, wanted = self._wanted_ids()
+                revision, can_ids = store.revision, pdo.can_ids
+                stale = False
+            can_id = frame.can_id
+            if can_id in wanted or frame.extended or frame.error:
+                if (
+                    state is _NMT_OPERATIONAL
+                    and can_id not in control_ids
+                    and not frame.extended
+                    and not frame.error
+                ):
+                    # `_dispatch`'s SYNC and PDO branches, its checks made above (the identifier is the SYNC's or,
+                    # being wanted, a PDO's).
+                    if can_id != sync_id:
+                        pdo.receive_operational(frame)
+                        # Latching changes neither the store nor the PDO configuration: no look again.
+                        continue
+                    if not frame.rtr and len(frame.data) <= 1:
+                        frames = pdo.on_sync(now_us)
+                        if frames:
+                            out += frames
+                        state = nmt.state
+                        stale = store.revision != revision or pdo.can_ids is not can_ids
+                        continue
+                self._dispatch(frame, sync_id, now_us, out)
+                state = nmt.state
+                stale = store.revision != revision or pdo.can_ids is not can_ids
+            elif state is not _NMT_STOPPED:  # stopped, `_dispatch` does not count them
                 ignored += 1
         if ignored:
             self.frames_ignored += ignored
