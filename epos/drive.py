@@ -70,7 +70,6 @@ import math
 import struct
 from collections.abc import MutableSequence, Sequence
 from dataclasses import dataclass, field
-from operator import attrgetter, is_
 from typing import Final
 
 from canopen_dict import load_dictionary
@@ -946,12 +945,18 @@ class EposDrive:
         # the objects they come from is another one (float objects are immutable, and the motor's coefficients are
         # fixed when it is made); the caller hands each drive its own row each time, and the kernels leave the
         # constant columns as they are. The key holds the row, so that its identity cannot pass to another object.
-        key = (
-            row, self._peak_current_a, self._continuous_current_a, decay, kp, ki_t, supply_v, motor,
-            self._torque_constant_nm_a, self._overcurrent_a, load_nm, self._stops_rad,
-        )  # fmt: skip
+        # Compared item by item with `is` (the layout of `key` below; equal values are not enough: -0.0 == 0.0), which
+        # costs a quarter of building the key and comparing it with all(map(is_, ...)).
+        peak_a, continuous_a, k_t = self._peak_current_a, self._continuous_current_a, self._torque_constant_nm_a
+        overcurrent_a, stops = self._overcurrent_a, self._stops_rad
         old = self._quiet_key
-        if old is None or not all(map(is_, key, old)):
+        if (
+            old is None
+            or row is not old[0] or peak_a is not old[1] or continuous_a is not old[2] or decay is not old[3]
+            or kp is not old[4] or ki_t is not old[5] or supply_v is not old[6] or motor is not old[7]
+            or k_t is not old[8] or overcurrent_a is not old[9] or load_nm is not old[10] or stops is not old[11]
+        ):  # fmt: skip
+            key = (row, peak_a, continuous_a, decay, kp, ki_t, supply_v, motor, k_t, overcurrent_a, load_nm, stops)
             self._write_quiet_constants(row, key, free)
         row[0] = demand_a
         # The state columns, packed straight into the row (another kind of row: through a buffer of bytes).
