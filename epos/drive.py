@@ -876,11 +876,9 @@ class EposDrive:
         if self._inbound:
             # The frames due at this tick are taken in now, as the tick's first step would (_tick_to_port); the
             # checks below see what they did. The frames they make (the TxPDOs a SYNC triggers) go out at this
-            # tick either way: first among this tick's frames, from end_quiet_ticks or from the ordinary tick.
-            out: list[CanFrame] = []
-            self._take_inbound(now_us, out)
-            if out:
-                self._dispatched += out
+            # tick either way: first among this tick's frames, from end_quiet_ticks or from the ordinary tick (the
+            # intake appends them to `_dispatched`, which nothing it calls replaces).
+            self._take_inbound(now_us, self._dispatched)
             if self._inbound:
                 return 0  # frames stamped later (the tick runs the ordinary way; they wait as they would)
         if self._quick_stop_ramp is not None:
@@ -911,8 +909,7 @@ class EposDrive:
             return 0
         # The horizon: up to the next whole millisecond, that tick included (its 1 kHz tasks run after its current
         # loop, in end_quiet_ticks), and before every service's next deadline.
-        ticks = (-now_us % SLOW_TICK_US) // TICK_US + 1
-        horizon_us = now_us + ticks * TICK_US
+        horizon_us = now_us + TICK_US + -now_us % SLOW_TICK_US  # now_us is a tick's time, a multiple of TICK_US
         deadline_us = heartbeat.next_us
         if deadline_us is not None and deadline_us < horizon_us:
             horizon_us = deadline_us
@@ -934,7 +931,15 @@ class EposDrive:
             return 0
         if not self.pdo.idle_through(self.nmt.state is _NMT_OPERATIONAL, _QUIET_STABLE_OBJECTS):
             return 0
-        demand_a, current_mode = self._current_demand(self._mode_value, state)
+        # The current loop's demand in a power state, before the limit, and whether current mode sets it (as
+        # `_drive_step` finds them).
+        current_mode = self._mode_value == _CURRENT_MODE and state is _ST_OPERATION_ENABLED
+        if current_mode:
+            demand_a = self._current_set_value_a
+        elif state is _ST_MEASURE_INIT:
+            demand_a = 0.0
+        else:
+            demand_a = self.regulator_demand_a
         motor = self.motor
         i2t = self.i2t
         controller = self.current_controller
@@ -1418,14 +1423,6 @@ class EposDrive:
             self._tick_raw = raw
         self._tick_revision = revision
 
-    def _current_demand(self, mode: int, state: State402) -> tuple[float, bool]:
-        """The current loop's demand in a power state, before the limit, and whether current mode sets it."""
-        if mode == _CURRENT_MODE and state is _ST_OPERATION_ENABLED:
-            return self._current_set_value_a, True
-        if state is _ST_MEASURE_INIT:
-            return 0.0, False
-        return self.regulator_demand_a, False
-
     def _drive_step(self, now_us: int) -> None:
         """CiA 402 state machine and the 10 kHz current loop for one tick.
 
@@ -1467,7 +1464,7 @@ class EposDrive:
         self.current_sample_a = measured = motor.current_a
         self.current_averager.update(measured)
         if state in _POWER_STATES:
-            # `_current_demand`, written out (this runs every tick).
+            # The demand before the limit (begin_quiet_ticks finds it so too).
             current_mode = mode == _CURRENT_MODE and state is _ST_OPERATION_ENABLED
             if current_mode:
                 demand_a = self._current_set_value_a
