@@ -1,11 +1,11 @@
 """The drive's frame intake and its steady-state short cuts give what the general path gives.
 
 ``EposDrive._take_inbound`` hands the host cycle's frames (a SYNC, PDOs, other nodes' frames) to the PDO service or
-counts them without going through ``EposDrive._dispatch``; ``PdoService.on_sync`` applies the latched RxPDOs with the
-plan of their configuration. Checked here against the general path: every due frame through ``_dispatch`` in arrival
-order, with the SYNC identifier looked up afresh before each one, over random batches of every kind of frame (NMT
-commands that change the state or reload the identifiers, SYNCs of every length, PDOs in and out of Operational, SDO
-requests, error control, extended and error frames) and unchecked changes of the SYNC identifier between batches.
+counts them without going through ``EposDrive._dispatch``. Checked here against the general path: every due frame
+through ``_dispatch`` in arrival order, with the SYNC identifier looked up afresh before each one, over random batches
+of every kind of frame (NMT commands that change the state or reload the identifiers, SYNCs of every length, PDOs in
+and out of Operational, SDO requests, error control, extended and error frames) and unchecked changes of the SYNC
+identifier between batches; and a SYNC whose RxPDO moves the SYNC identifier for the next frame of its tick.
 """
 
 from __future__ import annotations
