@@ -34,7 +34,10 @@ What it costs: the loop reads the TxPDO values from canopen's maps and writes th
 :class:`hil.host.epos2.PdoValues` (the maps' data, decoded and encoded as ``.raw`` does, without its search
 and logging), and does the conversion chain of steps 2, 4 and 5 on Python numbers, element by element as the
 numpy functions below do it (the same bits; numpy's overhead per call on three joints costs several times
-the arithmetic), the built-in transmissions through scalar maps of their own operations. canopen's own work
+the arithmetic), the built-in transmissions through scalar maps of their own operations, the per-drive constants
+(encoder resolution, home, torque constants, current limits) as numbers taken when they are set: they are read-only
+arrays, and one assigned anew counts from the next cycle. The record keeps each cycle as three flat tuples and
+converts them a block of cycles at a time. canopen's own work
 stays what it is on a real bus: SYNC, ``PdoMap.on_message`` for every
 TxPDO, ``PdoMap.transmit`` for every RxPDO.
 
@@ -72,6 +75,7 @@ from .epos2 import (
     MaxonMode,
     PdoLayout,
     PdoValues,
+    _tuple_getter,
     apply_pdo_layout,
     decode_state,
     disable,
@@ -296,56 +300,96 @@ class _Rows:
 
     Converting each cycle's lists into array rows one by one costs more than the cycle's arithmetic; a block of
     :data:`_ROWS_PER_BLOCK` cycles is converted at once, into the record allocated for the whole run (so the
-    memory held stays that of the record). The values are those :meth:`ControllerRecord.put` would store.
+    memory held stays that of the record). Each cycle is kept as three flat tuples, its floats, its integers and its
+    flags (:data:`_FLOAT_COLUMNS`, :data:`_INT_COLUMNS`, :data:`_BOOL_COLUMNS`, in their order), so that a block is
+    three conversions of a table; numpy's conversion of one nested column costs about as much as that of all. The
+    values are those :meth:`ControllerRecord.put` would store (a value that is an array of another shape is
+    flattened, as a column's ``reshape`` did); a cycle of another width raises ``ValueError``.
     """
 
     def __init__(self, n_cycles: int, n_joints: int, n_reference: int) -> None:
         self._record = ControllerRecord.empty(n_cycles, n_joints, n_reference)
         self._n, self._r = n_joints, n_reference
         self._done = 0
-        self._pending: list[tuple[Any, ...]] = []
+        self._floats: list[tuple[float, ...]] = []
+        self._ints: list[tuple[int, ...]] = []
+        self._bools: list[tuple[bool, ...]] = []
+        # Per table: (record field, first column, last column + 1, width of the field: 0 for one per cycle).
+        self._layout: list[tuple[str, list[tuple[str, int, int, int]]]] = []
+        self._widths: list[int] = []
+        for table, columns in (("_floats", _FLOAT_COLUMNS), ("_ints", _INT_COLUMNS), ("_bools", _BOOL_COLUMNS)):
+            at, spans = 0, []
+            for name, width in columns:
+                m = {"1": 0, "n": n_joints, "r": n_reference}[width]
+                spans.append((name, at, at + max(m, 1), m))
+                at += max(m, 1)
+            self._layout.append((table, spans))
+            self._widths.append(at)
 
     def append(self, cycle: tuple[Any, ...]) -> None:
-        (k, t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, q, qd, reference, out, tau,
-         tau_m, current_a, setpoint, clipped, missing, overrun) = cycle  # fmt: skip
-        # Copies of what the law and the trajectory own (a law may reuse its output array); q and qd are ours.
-        law_output = out.tolist()
-        self._pending.append((
-            t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, q, qd,
-            np.asarray(reference.position, dtype=float).tolist(), np.asarray(reference.velocity, dtype=float).tolist(),
-            np.asarray(reference.acceleration, dtype=float).tolist(), law_output,
-            law_output if tau is out else np.asarray(tau, dtype=float).tolist(), tau_m, current_a, setpoint, clipped,
-            missing, overrun,
-        ))  # fmt: skip
-        if len(self._pending) >= _ROWS_PER_BLOCK:
+        (_, t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, _, _, reference, out, tau,
+         tau_m, current_a, setpoint, clipped, missing, overrun, q, qd, tau_list) = cycle  # fmt: skip
+        # Copies of what the law and the trajectory own (a law may reuse its output array); q, qd and the efforts'
+        # list are the cycle's own.
+        floats = (
+            t_s, bus_time_s, *q, *qd, *_flat_floats(reference.position), *_flat_floats(reference.velocity),
+            *_flat_floats(reference.acceleration), *(tau_list if tau is out else _flat_floats(out)), *tau_list, *tau_m,
+            *current_a,
+        )  # fmt: skip
+        ints = (*statusword, *position_qc, *velocity_rpm, *current_actual, *setpoint, missing)
+        bools = (*clipped, overrun)
+        widths = self._widths
+        if len(floats) != widths[0] or len(ints) != widths[1] or len(bools) != widths[2]:
+            raise ValueError(
+                f"a cycle of {len(floats)} floats, {len(ints)} integers and {len(bools)} flags does not fit the record's "
+                f"{widths[0]}, {widths[1]} and {widths[2]} ({self._n} joints, {self._r} reference coordinates)"
+            )
+        self._floats.append(floats)
+        self._ints.append(ints)
+        self._bools.append(bools)
+        if len(self._floats) >= _ROWS_PER_BLOCK:
             self._flush()
 
     def _flush(self) -> None:
-        pending = self._pending
-        if not pending:
+        count = len(self._floats)
+        if not count:
             return
-        count = len(pending)
         rows = slice(self._done, self._done + count)
-        columns = list(zip(*pending))
-        n, r, rec = self._n, self._r, self._record
-        for name, column, m in (
-            ("t_s", 0, 0), ("bus_time_s", 1, 0), ("statusword", 2, n), ("position_qc", 3, n), ("velocity_rpm", 4, n),
-            ("current_actual_ma", 5, n), ("q", 6, n), ("qd", 7, n), ("reference_position", 8, r),
-            ("reference_velocity", 9, r), ("reference_acceleration", 10, r), ("law_output", 11, n), ("tau", 12, n),
-            ("motor_torque_nm", 13, n), ("current_demand_a", 14, n), ("current_setpoint_ma", 15, n),
-            ("clipped", 16, n), ("missing_pdos", 17, 0), ("overrun", 18, 0),
-        ):  # fmt: skip
-            target = getattr(rec, name)
-            values = np.array(columns[column], dtype=target.dtype)
-            target[rows] = values if m == 0 else values.reshape(count, m)
+        rec = self._record
+        for table, spans in self._layout:
+            target_dtype = getattr(rec, spans[0][0]).dtype
+            values = np.array(getattr(self, table), dtype=target_dtype)
+            for name, first, last, m in spans:
+                getattr(rec, name)[rows] = values[:, first] if m == 0 else values[:, first:last]
+            setattr(self, table, [])
         self._done += count
-        self._pending = []
 
     def record(self) -> ControllerRecord:
         """The cycles so far (a view of the first rows of the run's record)."""
         self._flush()
         return self._record if self._done == len(self._record) else self._record.truncated(self._done)
 
+
+def _flat_floats(values: Any) -> list[float]:
+    """``np.asarray(values, dtype=float).ravel().tolist()``, without the conversions for a 1-d float array."""
+    if type(values) is np.ndarray and values.dtype is _F64 and values.ndim == 1:
+        return values.tolist()  # type: ignore[no-any-return]
+    return np.asarray(values, dtype=float).ravel().tolist()  # type: ignore[no-any-return]
+
+
+_F64 = np.dtype(np.float64)
+#: The record's fields in :class:`_Rows`'s three tables, with their widths: one per cycle, per joint, per
+#: reference coordinate.
+_FLOAT_COLUMNS = (
+    ("t_s", "1"), ("bus_time_s", "1"), ("q", "n"), ("qd", "n"), ("reference_position", "r"),
+    ("reference_velocity", "r"), ("reference_acceleration", "r"), ("law_output", "n"), ("tau", "n"),
+    ("motor_torque_nm", "n"), ("current_demand_a", "n"),
+)  # fmt: skip
+_INT_COLUMNS = (
+    ("statusword", "n"), ("position_qc", "n"), ("velocity_rpm", "n"), ("current_actual_ma", "n"),
+    ("current_setpoint_ma", "n"), ("missing_pdos", "1"),
+)  # fmt: skip
+_BOOL_COLUMNS = (("clipped", "n"), ("overrun", "1"))
 
 #: Cycles :class:`_Rows` converts to array rows at once.
 _ROWS_PER_BLOCK = 256
@@ -488,6 +532,10 @@ class _DrivePdos:
         zero = sum(len(w) for w in wanted_of)
         positions = [zero if where is None else starts[where[0]] + where[1] for where in order]
         self._pick = operator.itemgetter(*positions)
+        # For _Actuals, which reads the drives together: the readers, what they return in all, and the four picks.
+        self.readers = tuple(self._readers)
+        self.width = zero
+        self.positions = tuple(positions)
         rx = {number: PdoValues(node.rpdo[number]) for number in rx_numbers}
         # send(): the controlword and the set value as PdoValues.write_values writes them, through writers.
         control = rx[rx_control] if rx_control is not None else None
@@ -514,6 +562,70 @@ class _DrivePdos:
             self._write_current((current_ma,))
         for pdo_map in self._rx_maps:
             pdo_map.transmit()
+
+
+class _Actuals:
+    """The drives' four actual values of the last TxPDOs received, read together (what :meth:`_DrivePdos.read` gives
+    per drive, regrouped by object).
+
+    Calling it gives ``(statusword, position_qc, velocity_rpm, current_ma)``, each a tuple over the drives: every
+    drive's readers' values concatenated once, then one pick (0 for an object the layout does not map).
+    """
+
+    def __init__(self, pdos: Sequence[_DrivePdos]) -> None:
+        self._readers = tuple(read for drive in pdos for read in drive.readers)
+        zero = sum(drive.width for drive in pdos)
+        by_object: list[list[int]] = [[], [], [], []]
+        start = 0
+        for drive in pdos:
+            for which, position in enumerate(drive.positions):
+                by_object[which].append(zero if position == drive.width else start + position)
+            start += drive.width
+        n = len(pdos)
+        self._pick = operator.itemgetter(*(p for column in by_object for p in column))
+        self._n = n
+
+    def __call__(self) -> tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...], tuple[int, ...]]:
+        picked: tuple[int, ...] = ()
+        for read in self._readers:
+            picked += read()  # type: ignore[assignment]
+        values = self._pick(picked + (0,))
+        n = self._n
+        return values[:n], values[n : 2 * n], values[2 * n : 3 * n], values[3 * n :]
+
+
+class _RunConstant:
+    """A per-drive array attribute of :class:`CyclicController` that the loop reads as Python numbers.
+
+    Stored as a read-only copy of the given ``dtype`` (or None): changing it in place raises numpy's
+    ``ValueError`` instead of leaving the loop on the numbers it took; assigning a new value drops the loop's plan
+    (:meth:`CyclicController._make_plan`), which the next cycle builds again from the attributes.
+    """
+
+    def __init__(self, dtype: Any) -> None:
+        self.dtype = dtype
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = "_" + name
+
+    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
+        return self if obj is None else getattr(obj, self.name)
+
+    def __set__(self, obj: Any, value: ArrayLike | None) -> None:
+        if value is not None:
+            value = np.array(value, dtype=self.dtype)
+            value.flags.writeable = False
+        setattr(obj, self.name, value)
+        obj._plan = None
+
+
+class _Plan(NamedTuple):
+    """What a cycle takes from :class:`CyclicController`'s per-drive attributes, as Python numbers (per joint)."""
+
+    angles: tuple[tuple[Any, ...], ...]  # (map, transmission, home_qc, counts_per_turn as float, home_angle_rad)
+    currents: tuple[tuple[Any, ...], ...]  # (map, transmission, torque constant, current limit in mA)
+    counts_per_turn: list[float]
+    rest_speed: list[float] | None
 
 
 class CyclicController:
@@ -576,7 +688,21 @@ class CyclicController:
         The cycles of the last :meth:`run`.
     cycle : int
         Cycles run since :meth:`start` (the next cycle's number).
+    counts_per_turn, current_limits_ma, home_qc, home_angle_rad, torque_constants_nm_a, rest_speed : ndarray
+        Per drive (None where not known or not used); read-only arrays: assign a new array to change one (it is
+        copied). The loop takes their values as Python numbers once, when one of them is assigned, not every
+        cycle (:class:`_RunConstant`).
     """
+
+    # The loop's per-drive constants: the conversions each cycle makes of them (np.asarray(..., dtype).tolist()),
+    # made when they are set (None: as given).
+    counts_per_turn = _RunConstant(None)
+    current_limits_ma = _RunConstant(np.int64)
+    home_qc = _RunConstant(np.int64)
+    home_angle_rad = _RunConstant(float)
+    torque_constants_nm_a = _RunConstant(None)
+    rest_speed = _RunConstant(None)
+    _plan: _Plan | None = None
 
     def __init__(
         self,
@@ -692,7 +818,8 @@ class CyclicController:
         # Reception counters, one per drive and TxPDO number (flat: drive j, PDO p at j * stride + p).
         self._stride = stride = max(self._tx_numbers) + 1
         self._received = [0] * (n * stride)
-        self._expected = [j * stride + number for j in range(n) for number in self._tx_sync_numbers]
+        # The counters of the synchronous TxPDOs, taken before and after a SYNC (a tuple, even of one).
+        self._expected = _tuple_getter([j * stride + number for j in range(n) for number in self._tx_sync_numbers])
         self._status_slots = [j * stride + self._tx_status for j in range(n)] if self._tx_status in self._tx_sync_numbers else None
         self._subscribed = False
         # canopen's PDO maps as the loop reads and writes them (PdoValues), bound on the first start or step.
@@ -783,7 +910,29 @@ class CyclicController:
                        self._tx_current), self._rx_control, self._rx_current)
             for node in self.nodes
         ]  # fmt: skip
+        self._actuals = _Actuals(self._pdos)
         self._subscribed = True
+
+    def _make_plan(self) -> _Plan:
+        """The per-drive attributes as a cycle uses them (:class:`_Plan`), kept until one of them is assigned.
+
+        Needs the encoder resolution and current limits (:meth:`start` raises without them) and binds the PDO maps.
+        """
+        if self.counts_per_turn is None or self.current_limits_ma is None:
+            self.start()
+        assert self.counts_per_turn is not None and self.current_limits_ma is not None
+        self._subscribe()
+        cpt = np.asarray(self.counts_per_turn, dtype=float).tolist()
+        plan = _Plan(
+            angles=tuple(zip(self._maps, self._transmissions, np.asarray(self.home_qc, dtype=np.int64).tolist(), cpt,
+                             np.asarray(self.home_angle_rad, dtype=float).tolist())),
+            currents=tuple(zip(self._maps, self._transmissions, self.torque_constants_nm_a.tolist(),
+                               np.asarray(self.current_limits_ma, dtype=np.int64).tolist())),
+            counts_per_turn=cpt,
+            rest_speed=None if self.rest_speed is None else self.rest_speed.tolist(),
+        )  # fmt: skip
+        self._plan = plan
+        return plan
 
     def _counter(self, slot: int) -> Callable[[Any], None]:
         received = self._received
@@ -810,6 +959,7 @@ class CyclicController:
                 "current_limits_ma, or call configure() first"
             )
         self._subscribe()
+        self._plan = None  # taken again from the attributes at the first cycle
         self.law.reset()
         self.cycle = 0
         self._positions = []
@@ -829,7 +979,7 @@ class CyclicController:
     def step(self) -> CycleSample:
         """Run one cycle (module docstring, steps 1-6 up to the wait for the next period) and return it."""
         (k, t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, q, qd, reference, out, tau,
-         tau_m, current_a, setpoint, clipped, missing, overrun) = self._cycle()  # fmt: skip
+         tau_m, current_a, setpoint, clipped, missing, overrun, *_) = self._cycle()  # fmt: skip
         return CycleSample(
             k=k, t_s=t_s, bus_time_s=bus_time_s, statusword=np.array(statusword, dtype=np.int64),
             position_qc=np.array(position_qc, dtype=np.int64), velocity_rpm=np.array(velocity_rpm, dtype=np.int64),
@@ -840,17 +990,18 @@ class CyclicController:
         )  # fmt: skip
 
     def _cycle(self, ahead: bool = False) -> tuple[Any, ...]:
-        """One cycle: the fields of :class:`CycleSample` in its order, as Python numbers and lists (the joint state,
-        the law's output and its efforts as arrays); :meth:`step` and :meth:`run` make the arrays.
+        """One cycle: the fields of :class:`CycleSample` in its order, as Python numbers and tuples or lists (the
+        joint state, the law's output and its efforts as arrays), then ``q``, ``qd`` and the efforts as lists of
+        floats; :meth:`step` and :meth:`run` make the arrays.
 
         The arithmetic is that of :func:`joint_state_from_actuals`, :func:`currents_for_torques` and
         :func:`setpoints_ma`, element by element in the same order, so the results are the same to the bit; on
-        three joints numpy's overhead per call would cost several times the arithmetic.
+        three joints numpy's overhead per call would cost several times the arithmetic. The per-drive constants
+        come from the plan (:meth:`_make_plan`) as Python numbers.
         """
-        if self.counts_per_turn is None or self.current_limits_ma is None:
-            self.start()
-        assert self.counts_per_turn is not None and self.current_limits_ma is not None
-        self._subscribe()
+        plan = self._plan
+        if plan is None:
+            plan = self._make_plan()
         k = self.cycle
         bus_time_s, overrun = self._pacer.begin_cycle(k, self.period_us)
         t_s = k * self.period_us / 1_000_000  # correctly rounded: k T in seconds
@@ -859,32 +1010,28 @@ class CyclicController:
         if self.lockstep:
             before = received.copy()
             self.network.sync.transmit()  # the TxPDOs have arrived when it returns, or not at all
-            missing = sum([received[i] <= before[i] for i in expected])
+            missing = sum(map(operator.le, expected(received), expected(before)))
         else:
             with self._condition:
                 before = received.copy()
             self.network.sync.transmit()
-            self._pacer.wait_for(lambda: all(received[i] > before[i] for i in expected), self.tx_timeout_s)
+            self._pacer.wait_for(lambda: all(map(operator.gt, expected(received), expected(before))), self.tx_timeout_s)
             with self._condition:
-                missing = sum([received[i] <= before[i] for i in expected])
+                missing = sum(map(operator.le, expected(received), expected(before)))
         if missing or any(self._missing_run):
             self._watch_feedback(k, t_s, received, before)
         # 2. Joint state from the TxPDOs (the values canopen holds, each frame decoded once).
-        statusword, position_qc, velocity_rpm, current_actual = zip(*[drive.read() for drive in self._pdos])
+        statusword, position_qc, velocity_rpm, current_actual = self._actuals()
         if self.stop_on_fault:
             self._check_states(k, t_s, statusword, received, before)
         if self.velocity_window > 1 or self._tx_velocity is None:
-            speeds_rpm: Sequence[float] = self._windowed_rpm(position_qc, bus_time_s)
+            speeds_rpm: Sequence[float] = self._windowed_rpm(position_qc, bus_time_s, plan.counts_per_turn)
         else:
             speeds_rpm = velocity_rpm
         # theta_m = 2 pi (qc - qc_0) / cpt + theta_0, omega_m = 2 pi rpm / 60, then the transmissions.
         # The transmissions' own operations through their maps (_transmission_map): the same bits.
         q_list, qd_list, speeds = [], [], []
-        for fmap, t, p, p0, c, a0, v in zip(
-            self._maps, self._transmissions, position_qc, np.asarray(self.home_qc, dtype=np.int64).tolist(),
-            np.asarray(self.counts_per_turn, dtype=float).tolist(), np.asarray(self.home_angle_rad, dtype=float).tolist(),
-            speeds_rpm,
-        ):  # fmt: skip
+        for (fmap, t, p0, c, a0), p, v in zip(plan.angles, position_qc, speeds_rpm):
             v = float(v)
             speeds.append(v)
             angle = (p - p0) * TAU / c + a0
@@ -906,14 +1053,11 @@ class CyclicController:
         if type(out) is not np.ndarray or out.dtype != np.float64:
             out = np.asarray(out, dtype=float)
         tau = out if self.output == "torque" else self.law.joint_torque_from_voltage(out, qd)  # type: ignore[attr-defined]
-        tau_list = np.asarray(tau, dtype=float).tolist()
+        tau_list = out.tolist() if tau is out else np.asarray(tau, dtype=float).tolist()
         # 4. Currents.
-        qd_branch = qd_list if self.rest_speed is None else self._branch_speeds(q, tau_list, qd_list)
+        qd_branch = qd_list if plan.rest_speed is None else self._branch_speeds(q, tau_list, qd_list, plan.rest_speed)
         tau_m, current_a, setpoint, clipped = [], [], [], []
-        for fmap, t, e, v, kt, limit in zip(
-            self._maps, self._transmissions, tau_list, qd_branch, self.torque_constants_nm_a.tolist(),
-            np.asarray(self.current_limits_ma, dtype=np.int64).tolist(),
-        ):  # fmt: skip
+        for (fmap, t, kt, limit), e, v in zip(plan.currents, tau_list, qd_branch):
             if fmap is None:
                 m = t.motor_torque_for(e, v)
             else:
@@ -938,7 +1082,7 @@ class CyclicController:
                 drive.send(ma)
         self.cycle = k + 1
         return (k, t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, q, qd, reference, out, tau,
-                tau_m, current_a, setpoint, clipped, missing, overrun)  # fmt: skip
+                tau_m, current_a, setpoint, clipped, missing, overrun, q_list, qd_list, tau_list)  # fmt: skip
 
     def _watch_feedback(self, k: int, t_s: float, received: list[int], before: list[int]) -> None:
         """Count each drive's consecutive cycles without its synchronous TxPDOs; raise at ``max_missing_cycles``."""
@@ -978,14 +1122,13 @@ class CyclicController:
                     statusword=int(sw),
                 )
 
-    def _branch_speeds(self, q: Array, tau: list[float], qd: list[float]) -> list[float]:
+    def _branch_speeds(self, q: Array, tau: list[float], qd: list[float], rest_speed: list[float]) -> list[float]:
         """The speeds that pick the gears' power direction (``rest_speed``): at rest, the sign of ``tau - g(q)``."""
-        assert self.rest_speed is not None
         n = len(qd)
         hold = np.asarray(self._gravity(q), dtype=float).tolist() if callable(self._gravity) else [0.0] * n
-        return [sign_float(e - h) * r if abs(v) < r else v for e, h, r, v in zip(tau, hold, self.rest_speed.tolist(), qd)]
+        return [sign_float(e - h) * r if abs(v) < r else v for e, h, r, v in zip(tau, hold, rest_speed, qd)]
 
-    def _windowed_rpm(self, position_qc: list[int], sync_s: float) -> list[float]:
+    def _windowed_rpm(self, position_qc: Sequence[int], sync_s: float, cpt: list[float]) -> list[float]:
         """Motor speeds (rpm, as a float) from the positions of the last ``velocity_window`` SYNCs.
 
         The drives sample at each SYNC, so the time between samples is the time between the SYNCs as sent
@@ -998,11 +1141,9 @@ class CyclicController:
         span = len(history) - 1
         if span == 0:
             return [0.0] * self.n_joints
-        assert self.counts_per_turn is not None
         elapsed_s = history[-1][0] - history[0][0]
         if not elapsed_s > 0.0:
             elapsed_s = span * self.period_us * 1e-6
-        cpt = np.asarray(self.counts_per_turn, dtype=float).tolist()
         return [
             (p1 - p0) / c * _SECONDS_PER_MINUTE / elapsed_s for p1, p0, c in zip(history[-1][1], history[0][1], cpt)
         ]

@@ -1194,6 +1194,14 @@ _Put = Callable[[bytearray, Sequence[int | float]], bool]
 _FLOAT32_MAX: Final = struct.unpack("<f", b"\xff\xff\x7f\x7f")[0]
 
 
+def _tuple_getter(positions: Sequence[int]) -> Callable[[Sequence[Any]], tuple[Any, ...]]:
+    """``operator.itemgetter(*positions)``, which returns a tuple for one position too."""
+    if len(positions) == 1:
+        (only,) = positions
+        return lambda values: (values[only],)
+    return operator.itemgetter(*positions)
+
+
 class PdoValues:
     """The values one canopen ``PdoMap`` maps, read from its data in one go or written into it in place.
 
@@ -1358,11 +1366,7 @@ class PdoValues:
             positions = [self._slots[index] for index in indices]
         except KeyError as exc:
             raise KeyError(f"0x{exc.args[0]:04X} is not mapped in {self.pdo_map.name}") from None
-        if len(positions) == 1:
-            (only,) = positions
-            pick: Callable[[Sequence[Any]], tuple[Any, ...]] = lambda values: (values[only],)  # noqa: E731
-        else:
-            pick = operator.itemgetter(*positions)
+        pick = _tuple_getter(positions)
         self._pickers[indices] = pick
         return pick
 
