@@ -126,6 +126,33 @@ def _gain_vector(values: ArrayLike, n: int, name: str, *, positive: bool = False
     return v
 
 
+class _ReadOnlyArray:
+    """An array attribute stored as a read-only copy, for a value that a hot path takes as Python numbers.
+
+    Assigning converts to ``dtype`` (None: numpy's own) and copies, makes the copy read-only and sets the
+    instance's attribute ``drops`` (where the numbers taken from it are kept) to None, so that they are taken
+    again; None is stored as it is. Changing the array in place raises numpy's ``ValueError`` instead of leaving
+    the hot path on the old numbers.
+    """
+
+    def __init__(self, dtype: Any, *, drops: str) -> None:
+        self.dtype = dtype
+        self.drops = drops
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = "_" + name
+
+    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
+        return self if obj is None else getattr(obj, self.name)
+
+    def __set__(self, obj: Any, value: ArrayLike | None) -> None:
+        if value is not None:
+            value = np.array(value, dtype=self.dtype)
+            value.flags.writeable = False
+        setattr(obj, self.name, value)
+        setattr(obj, self.drops, None)
+
+
 # -- the host's model ---------------------------------------------------------------------------------------
 
 _MASS_SUFFIXES = ("_kg", "_kg_m2")
@@ -502,6 +529,10 @@ def _floats(values: Any) -> list[float]:
 class _TaskSpaceLaw:
     space: Space = "task"
     output: Output = "torque"
+    # Gains per axis: read-only arrays whose floats the float path takes once per assignment (_gain_floats).
+    kp = _ReadOnlyArray(float, drops="_gain_floats")
+    kv = _ReadOnlyArray(float, drops="_gain_floats")
+    _gain_floats: tuple[list[float], list[float], list[float] | None] | None = None
 
     def __init__(
         self, model: Plant, kp: ArrayLike, kv: ArrayLike, *, period_s: float, friction: JointFriction | None, fast: bool
@@ -564,13 +595,16 @@ class _TaskSpaceLaw:
         xd = [j00 * v0 + j01 * v1 + j02 * v2, j10 * v0 + j11 * v1 + j12 * v2, j20 * v0 + j21 * v1 + j22 * v2]
         error = [rp[0] - x[0], rp[1] - x[1], rp[2] - x[2]]
         # u = X_d_ddot + Kv (X_d_dot - X_dot) + Kp E (+ Ki S), per axis in the numpy expression's order
-        kp0, kp1, kp2 = self.kp.tolist()
-        kv0, kv1, kv2 = self.kv.tolist()
+        gains = self._gain_floats
+        if gains is None:
+            ki = getattr(self, "ki", None)
+            gains = self._gain_floats = (self.kp.tolist(), self.kv.tolist(), None if ki is None else ki.tolist())
+        (kp0, kp1, kp2), (kv0, kv1, kv2), ki_floats = gains
         u0 = ra[0] + kv0 * (rv[0] - xd[0]) + kp0 * error[0]
         u1 = ra[1] + kv1 * (rv[1] - xd[1]) + kp1 * error[1]
         u2 = ra[2] + kv2 * (rv[2] - xd[2]) + kp2 * error[2]
         if integral is not None:
-            ki0, ki1, ki2 = self.ki.tolist()  # type: ignore[attr-defined]
+            ki0, ki1, ki2 = ki_floats  # type: ignore[misc]
             u0, u1, u2 = u0 + ki0 * integral[0], u1 + ki1 * integral[1], u2 + ki2 * integral[2]
         (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = _inverse3(jac)
         r0, r1, r2 = u0 - a0, u1 - a1, u2 - a2
@@ -614,7 +648,12 @@ class ComputedTorqueIntegral(_TaskSpaceLaw):
 
     For a set-point (``X_d_dot = X_d_ddot = 0``) with the exact model this is ``E_ddot + Kv E_dot + Kp E +
     Ki int E = 0`` (eq. 97). :attr:`last` holds ``X``, ``X_dot``, ``E`` and ``F`` of the last update.
+
+    The gains ``kp``, ``kv``, ``ki`` are read-only arrays (assign new ones to change them: the float path takes
+    their floats when they are assigned).
     """
+
+    ki = _ReadOnlyArray(float, drops="_gain_floats")
 
     def __init__(
         self,

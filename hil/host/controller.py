@@ -67,7 +67,7 @@ from canopen_dict.indices import MotorDataSub, ODIndex
 from canopen_dict.units import TAU, a_to_ma, lines_to_counts_per_turn
 from plant.transmission import Coupling, GearTransmission, LinearTransmission
 
-from .control_laws import ControlLaw, sign_float
+from .control_laws import ControlLaw, _ReadOnlyArray, sign_float
 from .epos2 import (
     CURRENT_MODE_SYNC,
     DriveState,
@@ -594,31 +594,6 @@ class _Actuals:
         return values[:n], values[n : 2 * n], values[2 * n : 3 * n], values[3 * n :]
 
 
-class _RunConstant:
-    """A per-drive array attribute of :class:`CyclicController` that the loop reads as Python numbers.
-
-    Stored as a read-only copy of the given ``dtype`` (or None): changing it in place raises numpy's
-    ``ValueError`` instead of leaving the loop on the numbers it took; assigning a new value drops the loop's plan
-    (:meth:`CyclicController._make_plan`), which the next cycle builds again from the attributes.
-    """
-
-    def __init__(self, dtype: Any) -> None:
-        self.dtype = dtype
-
-    def __set_name__(self, owner: type, name: str) -> None:
-        self.name = "_" + name
-
-    def __get__(self, obj: Any, objtype: type | None = None) -> Any:
-        return self if obj is None else getattr(obj, self.name)
-
-    def __set__(self, obj: Any, value: ArrayLike | None) -> None:
-        if value is not None:
-            value = np.array(value, dtype=self.dtype)
-            value.flags.writeable = False
-        setattr(obj, self.name, value)
-        obj._plan = None
-
-
 class _Plan(NamedTuple):
     """What a cycle takes from :class:`CyclicController`'s per-drive attributes, as Python numbers (per joint)."""
 
@@ -691,17 +666,17 @@ class CyclicController:
     counts_per_turn, current_limits_ma, home_qc, home_angle_rad, torque_constants_nm_a, rest_speed : ndarray
         Per drive (None where not known or not used); read-only arrays: assign a new array to change one (it is
         copied). The loop takes their values as Python numbers once, when one of them is assigned, not every
-        cycle (:class:`_RunConstant`).
+        cycle (:class:`hil.host.control_laws._ReadOnlyArray`).
     """
 
     # The loop's per-drive constants: the conversions each cycle makes of them (np.asarray(..., dtype).tolist()),
     # made when they are set (None: as given).
-    counts_per_turn = _RunConstant(None)
-    current_limits_ma = _RunConstant(np.int64)
-    home_qc = _RunConstant(np.int64)
-    home_angle_rad = _RunConstant(float)
-    torque_constants_nm_a = _RunConstant(None)
-    rest_speed = _RunConstant(None)
+    counts_per_turn = _ReadOnlyArray(None, drops="_plan")
+    current_limits_ma = _ReadOnlyArray(np.int64, drops="_plan")
+    home_qc = _ReadOnlyArray(np.int64, drops="_plan")
+    home_angle_rad = _ReadOnlyArray(float, drops="_plan")
+    torque_constants_nm_a = _ReadOnlyArray(None, drops="_plan")
+    rest_speed = _ReadOnlyArray(None, drops="_plan")
     _plan: _Plan | None = None
 
     def __init__(

@@ -2,7 +2,7 @@
 
 The cycle takes ``counts_per_turn``, ``current_limits_ma``, ``home_qc``, ``home_angle_rad``,
 ``torque_constants_nm_a`` and ``rest_speed`` as Python numbers from a plan made when one of them is assigned
-(``_RunConstant``): these tests hold that a changed value reaches the next cycle, that changing one in place is
+(``hil.host.control_laws._ReadOnlyArray``): these tests hold that a changed value reaches the next cycle, that changing one in place is
 refused, and that ``_Rows`` stores what ``ControllerRecord.put`` stores.
 """
 
