@@ -25,13 +25,18 @@ numba caches a compiled function by its own file only, and the kernels of :mod:`
 here are compiled into these: a change of ``plant/kernels.py`` must be followed by a change of this file.
 :data:`PLANT_KERNELS_SHA256` is that file's hash as last compiled against; a test fails when it is stale.
 
-Failures are the status codes of :mod:`plant.kernels` and :data:`REHAB_J_X_SINGULAR` (the caller re-runs its
-float methods, which raise).
+:func:`rehab_task_law` goes one step further for a host's task-space computed-torque law (``hil.host.control_laws``)
+on the platform with its rotors: the terms, the rotors' inertia added to ``M``, then the law's own arithmetic
+:func:`task_space_effort` (whose Python function is the law's float path on any other model), in one call.
+
+Failures are the status codes of :mod:`plant.kernels`, :data:`REHAB_J_X_SINGULAR` and :data:`REHAB_TASK_SINGULAR_J`
+(the caller re-runs its float methods, which raise).
 """
 
 from __future__ import annotations
 
 import ctypes
+import math
 import importlib
 from typing import Any, Final
 
@@ -45,10 +50,13 @@ __all__ = [
     "COMPILED",
     "PLANT_KERNELS_SHA256",
     "REHAB_J_X_SINGULAR",
+    "REHAB_TASK_SINGULAR_J",
     "lapack_solve3",
     "numpy_matmul3",
     "numpy_matvec3",
+    "rehab_task_law",
     "rehab_task_terms",
+    "task_space_effort",
 ]
 
 #: sha256 of plant/kernels.py as these kernels were last compiled against (see the module docstring).
@@ -57,6 +65,8 @@ PLANT_KERNELS_SHA256: Final = "f4b2472ae785b795de0f1559a99c0806f88d9a7cbb04f4bbd
 #: Rehabilitation platform, eq. 17: LAPACK found ``J_x`` singular (``SingularityError``); a code of this module,
 #: beyond those of :mod:`plant.kernels`.
 REHAB_J_X_SINGULAR: Final = 30
+#: :func:`rehab_task_law`: the task Jacobian ``J`` is singular (a task-space law's ``SingularityError``).
+REHAB_TASK_SINGULAR_J: Final = 31
 
 _Z3 = (0.0, 0.0, 0.0)
 _Z33 = (_Z3, _Z3, _Z3)
@@ -263,3 +273,77 @@ def rehab_task_terms(
     bias = (cor[0] + grav[0], cor[1] + grav[1], cor[2] + grav[2])
     jacobian = ((0.0, 0.0, 1.0), (rows[0], rows[1], rows[2]), (rows[3], rows[4], rows[5]))  # rows x_p, y_p, z_p of B
     return OK, mass, cor, grav, bias, jacobian, (x, yp, zp), a
+
+
+# -- a task-space law's arithmetic on those terms --------------------------------------------------------------
+
+
+@kernel
+def task_space_effort(
+    mass: Rows, bias: Three, jac: Rows, x: Three, a: Three, t1d: float, t2d: float, xd: float, rp: Three, rv: Three,
+    ra: Three, kp: Three, kv: Three, ki: Three, s: Three, with_integral: bool,
+) -> tuple[int, float, Three, Three, Three, Three]:
+    """A task-space computed-torque law on the model's terms: ``(status, det J, tau, X_dot, E, F)``.
+
+    ``X_dot = J q_dot``, ``E = X_d - X`` (``rp``: ``X_d``), ``u = X_d_ddot + Kv (X_d_dot - X_dot) + Kp E`` (+ ``Ki
+    S`` when ``with_integral``), ``F = M J^-1 (u - a) + (c + g)`` with ``a = J_dot q_dot`` and ``J^-1`` by its
+    cofactors, ``tau = J^T F`` (what ``hil.host.control_laws``' task-space laws compute on floats, operation for
+    operation: ``tau`` is ``M J^-1 (u - a) + c + g`` itself, ``F = J^-T tau``). ``status`` 1: ``det J`` is zero or
+    not finite (the rest zeros; the caller raises ``SingularityError``), else 0.
+    """
+    (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = jac
+    xd0 = j00 * t1d + j01 * t2d + j02 * xd
+    xd1 = j10 * t1d + j11 * t2d + j12 * xd
+    xd2 = j20 * t1d + j21 * t2d + j22 * xd
+    e0, e1, e2 = rp[0] - x[0], rp[1] - x[1], rp[2] - x[2]
+    u0 = ra[0] + kv[0] * (rv[0] - xd0) + kp[0] * e0
+    u1 = ra[1] + kv[1] * (rv[1] - xd1) + kp[1] * e1
+    u2 = ra[2] + kv[2] * (rv[2] - xd2) + kp[2] * e2
+    if with_integral:
+        u0, u1, u2 = u0 + ki[0] * s[0], u1 + ki[1] * s[1], u2 + ki[2] * s[2]
+    # J^-1 by its cofactors
+    c0, c1, c2 = j11 * j22 - j12 * j21, j12 * j20 - j10 * j22, j10 * j21 - j11 * j20
+    det = j00 * c0 + j01 * c1 + j02 * c2
+    if not (det != 0.0 and math.isfinite(det)):
+        return 1, det, _Z3, _Z3, _Z3, _Z3
+    r = 1.0 / det
+    i00, i01, i02 = c0 * r, (j02 * j21 - j01 * j22) * r, (j01 * j12 - j02 * j11) * r
+    i10, i11, i12 = c1 * r, (j00 * j22 - j02 * j20) * r, (j02 * j10 - j00 * j12) * r
+    i20, i21, i22 = c2 * r, (j01 * j20 - j00 * j21) * r, (j00 * j11 - j01 * j10) * r
+    r0, r1, r2 = u0 - a[0], u1 - a[1], u2 - a[2]
+    w0 = i00 * r0 + i01 * r1 + i02 * r2  # J^-1 (u - Jd qd)
+    w1 = i10 * r0 + i11 * r1 + i12 * r2
+    w2 = i20 * r0 + i21 * r1 + i22 * r2
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = mass
+    t0 = m00 * w0 + m01 * w1 + m02 * w2 + bias[0]  # = J^T F
+    t1 = m10 * w0 + m11 * w1 + m12 * w2 + bias[1]
+    t2 = m20 * w0 + m21 * w1 + m22 * w2 + bias[2]
+    force = (i00 * t0 + i10 * t1 + i20 * t2, i01 * t0 + i11 * t1 + i21 * t2, i02 * t0 + i12 * t1 + i22 * t2)
+    return 0, det, (t0, t1, t2), (xd0, xd1, xd2), (e0, e1, e2), force
+
+
+@(kernel if COMPILED else _uncompiled)
+def rehab_task_law(
+    prm: tuple[float, ...], reflected: Rows, t1: float, t2: float, x: float, t1d: float, t2d: float, xd: float,
+    rp: Three, rv: Three, ra: Three, kp: Three, kv: Three, ki: Three, s: Three, with_integral: bool,
+) -> tuple[int, float, Three, Three, Three, Three, Three]:
+    """:func:`rehab_task_terms` with ``reflected`` added to ``M`` entry by entry, then :func:`task_space_effort`.
+
+    ``(status, det J, tau, X_dot, E, F, X)``: ``status`` that of :func:`rehab_task_terms` when it failed, 1 for a
+    singular ``J`` (as :func:`task_space_effort`; the rest zeros or meaningless then), else ``OK``. One call for
+    what a host's task-space law on the platform with its rotors (``hil.cosim.CoupledPlant``) computes per sample.
+    """
+    status, m, _, _, bias, jac, pose, a = rehab_task_terms(prm, t1, t2, x, t1d, t2d, xd)
+    if status != OK:
+        return status, 0.0, _Z3, _Z3, _Z3, _Z3, _Z3
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = reflected
+    mass = (
+        (m00 + r00, m01 + r01, m02 + r02),
+        (m10 + r10, m11 + r11, m12 + r12),
+        (m20 + r20, m21 + r21, m22 + r22),
+    )
+    singular, det, tau, xdot, error, force = task_space_effort(
+        mass, bias, jac, pose, a, t1d, t2d, xd, rp, rv, ra, kp, kv, ki, s, with_integral
+    )
+    return (REHAB_TASK_SINGULAR_J if singular else OK), det, tau, xdot, error, force, pose

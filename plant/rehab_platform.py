@@ -1050,6 +1050,31 @@ class RehabPlatform(Plant):
         self._memo = (qv.tobytes(), qdv.tobytes(), (mass, cor, grav, jac, platform))
         return mass, bias, jac, platform, jd_qd
 
+    def task_law_floats(
+        self, q: Vector, qd: Vector, reflected: FloatRows, rp: tuple[float, float, float],
+        rv: tuple[float, float, float], ra: tuple[float, float, float], kp: tuple[float, float, float],
+        kv: tuple[float, float, float], ki: tuple[float, float, float], s: tuple[float, float, float],
+        with_integral: bool,
+    ) -> tuple[tuple[float, float, float], ...] | None:
+        """A task-space computed-torque law on this model with ``reflected`` added to ``M``, in one compiled call.
+
+        :func:`plant.platform_kernels.rehab_task_law`: the terms of :meth:`task_terms_floats` (the same bits),
+        ``M + reflected`` entry by entry, then :func:`plant.platform_kernels.task_space_effort` with the reference
+        ``rp``, ``rv``, ``ra``, the gains and (``with_integral``) the integral ``s``. Returns ``(tau, X_dot, E, F,
+        X)``, or None where a check fails (a pose out of the workspace, a singular ``J_x`` or ``J``): the caller
+        then evaluates :meth:`task_terms_floats` and the law's arithmetic one after the other, which raise that
+        check's error. Unlike :meth:`task_terms_floats` it leaves the memo of :meth:`dynamics_terms` as it was (a
+        later call evaluates again, to the same values). ``q``, ``qd`` as :meth:`task_terms_floats` takes them; the
+        others tuples of three floats (``reflected``: three rows).
+        """
+        _, _, (t1, t2, x), (v0, v1, v2) = _state(q, qd)
+        status, _, tau, xdot, error, force, pose = platform_kernels.rehab_task_law(
+            self._kernel_params, reflected, t1, t2, x, v0, v1, v2, rp, rv, ra, kp, kv, ki, s, with_integral
+        )
+        if status != kernels.OK:
+            return None
+        return tau, xdot, error, force, pose
+
     def _task_terms_floats_separately(
         self, qv: Vector, qdv: Vector
     ) -> tuple[FloatRows, tuple[float, float, float], FloatRows, tuple[float, float, float], tuple[float, float, float]]:

@@ -30,7 +30,8 @@ The laws (docs/control-laws.md gives the equations and the seeds' gains):
 The laws are numpy, except where a cyclic host pays for it every millisecond: the task-space laws evaluate a
 model without task-space dynamics of its own (``hil.cosim.CoupledPlant``, the rotors on the joints) on Python
 floats, from one evaluation of the plant's terms and its ``jacobian_dot`` (one pass,
-``RehabPlatform.task_terms_floats``, where the plant offers it: the same bits) (``fast=True``, the default; equal
+``RehabPlatform.task_terms_floats``, where the plant offers it: the same bits; with the rotors' inertia added,
+the terms and the law's arithmetic in one compiled call, ``RehabPlatform.task_law_floats``) (``fast=True``, the default; equal
 to the numpy evaluation through :func:`task_space_terms` to rounding, ``fast=False`` gives the latter), and
 :class:`PdComputedTorque` forms its ``u`` on floats and hands it to ``CoupledPlant.inverse_dynamics_floats`` where
 the model is one (the plant's compiled ``M`` and ``c + g``; the same bits).
@@ -47,6 +48,7 @@ from typing import Any, Literal, NamedTuple, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from plant import platform_kernels
 from plant.base import Plant, SingularityError
 from plant.rrr_arm import VoltageMotor
 
@@ -406,28 +408,9 @@ def amplitude_for_force(m_yy_kg: float, force_n: float, omega_rad_s: float, kp: 
 #     F = M_bar u + c_bar + g_bar = J^-T (M J^-1 (u - Jd qd) + c + g),    tau = J^T F = M J^-1 (u - Jd qd) + c + g
 #
 # the same equations; the results differ from the numpy path's by rounding (tests/unit/host hold them to
-# 1e-12 of the efforts' scale).
-
-
-def _inverse3(m: Sequence[Sequence[float]]) -> tuple[tuple[float, float, float], ...]:
-    """Inverse of a 3 x 3 matrix (rows of floats) by its cofactors.
-
-    Raises
-    ------
-    SingularityError
-        If the determinant is zero or not finite.
-    """
-    (a, b, c), (d, e, f), (g, h, i) = m
-    c0, c1, c2 = e * i - f * h, f * g - d * i, d * h - e * g
-    det = a * c0 + b * c1 + c * c2
-    if not (det != 0.0 and math.isfinite(det)):
-        raise SingularityError(f"the Jacobian is singular (det = {det!r})")
-    r = 1.0 / det
-    return (
-        (c0 * r, (c * h - b * i) * r, (b * f - c * e) * r),
-        (c1 * r, (a * i - c * g) * r, (c * d - a * f) * r),
-        (c2 * r, (b * g - a * h) * r, (a * e - b * d) * r),
-    )
+# 1e-12 of the efforts' scale). The arithmetic is plant.platform_kernels.task_space_effort (its Python function
+# here); on the platform with its rotors (CoupledPlant on RehabPlatform) the terms and that arithmetic run as one
+# compiled call, RehabPlatform.task_law_floats (the same bits: tests/unit/host/test_s9host_task_law.py).
 
 
 class _TaskTermsFloats:
@@ -458,17 +441,30 @@ class _TaskTermsFloats:
         # of its dynamics_terms and jacobian_dot), unless a subclass overrides one of those two without it. (A
         # rotors' wrapper forwards jacobian_dot to its plant, as hil.cosim.CoupledPlant does.)
         self._one_pass: Any = None
+        #: ``RehabPlatform.task_law_floats`` of the plant, where the law may use it (with :attr:`reflected_rows`).
+        self.law_pass: Any = None
+        self.reflected_rows: tuple[tuple[float, ...], ...] = ()
         cls = type(target)
         owner = next((c for c in cls.__mro__ if "task_terms_floats" in vars(c)), None)
         if owner is not None and all(
             getattr(cls, name, None) is getattr(owner, name, None) for name in ("dynamics_terms", "jacobian_dot")
         ):
             self._one_pass = target.task_terms_floats
+            # With the rotors' inertia to add, the plant's terms and the law's arithmetic in one compiled pass too
+            # (RehabPlatform.task_law_floats; law_pass), unless a subclass overrides the terms or that method.
+            law_owner = next((c for c in cls.__mro__ if "task_law_floats" in vars(c)), None)
+            if self._reflected is not None and law_owner is owner:
+                self.law_pass = target.task_law_floats
+                self.reflected_rows = tuple(tuple(row) for row in self._reflected)
             home = getattr(target, "home_configuration", None)
             if callable(home):
                 # Its compiled pass loaded now (from numba's cache, some milliseconds), not in a host's first cycle,
                 # where a real-time host would miss SYNC slots: one evaluation at the plant's home, not used.
-                self._one_pass(np.asarray(home(), dtype=float), np.zeros(3))
+                home_q = np.asarray(home(), dtype=float)
+                self._one_pass(home_q, np.zeros(3))
+                if self.law_pass is not None:
+                    z = (0.0, 0.0, 0.0)
+                    self.law_pass(home_q, np.zeros(3), self.reflected_rows, z, z, z, z, z, z, z, True)
 
     def terms(self, q: Array, qd: Array) -> tuple[list[list[float]], list[float], list[list[float]], list[float]]:
         """``(M, c + g, J, X)``: rows of ``M`` and ``J``, the vectors ``c + g`` and ``X``."""
@@ -518,6 +514,10 @@ class _TaskTermsFloats:
 
 
 _F64 = np.dtype(np.float64)
+_ZERO3 = (0.0, 0.0, 0.0)
+# The float path's arithmetic on terms of any model (lists or tuples): the kernel's Python function, whose compiled
+# form rehab_task_law runs (the same bits).
+_task_space_effort = getattr(platform_kernels.task_space_effort, "py_func", platform_kernels.task_space_effort)
 
 
 def _floats(values: Any) -> list[float]:
@@ -532,7 +532,7 @@ class _TaskSpaceLaw:
     # Gains per axis: read-only arrays whose floats the float path takes once per assignment (_gain_floats).
     kp = _ReadOnlyArray(float, drops="_gain_floats")
     kv = _ReadOnlyArray(float, drops="_gain_floats")
-    _gain_floats: tuple[list[float], list[float], list[float] | None] | None = None
+    _gain_floats: tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...] | None] | None = None
 
     def __init__(
         self, model: Plant, kp: ArrayLike, kv: ArrayLike, *, period_s: float, friction: JointFriction | None, fast: bool
@@ -588,37 +588,34 @@ class _TaskSpaceLaw:
         if not (qv.shape == qdv.shape == (3,) and isinstance(rp, list) and isinstance(rv, list) and isinstance(ra, list)
                 and len(rp) == len(rv) == len(ra) == 3):  # fmt: skip
             return None
-        mass, bias, jac, x, (a0, a1, a2) = floats.all_terms(qv, qdv)
-        qdl = qdv.tolist()
-        v0, v1, v2 = qdl
-        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = jac
-        xd = [j00 * v0 + j01 * v1 + j02 * v2, j10 * v0 + j11 * v1 + j12 * v2, j20 * v0 + j21 * v1 + j22 * v2]
-        error = [rp[0] - x[0], rp[1] - x[1], rp[2] - x[2]]
-        # u = X_d_ddot + Kv (X_d_dot - X_dot) + Kp E (+ Ki S), per axis in the numpy expression's order
         gains = self._gain_floats
         if gains is None:
             ki = getattr(self, "ki", None)
-            gains = self._gain_floats = (self.kp.tolist(), self.kv.tolist(), None if ki is None else ki.tolist())
-        (kp0, kp1, kp2), (kv0, kv1, kv2), ki_floats = gains
-        u0 = ra[0] + kv0 * (rv[0] - xd[0]) + kp0 * error[0]
-        u1 = ra[1] + kv1 * (rv[1] - xd[1]) + kp1 * error[1]
-        u2 = ra[2] + kv2 * (rv[2] - xd[2]) + kp2 * error[2]
-        if integral is not None:
-            ki0, ki1, ki2 = ki_floats  # type: ignore[misc]
-            u0, u1, u2 = u0 + ki0 * integral[0], u1 + ki1 * integral[1], u2 + ki2 * integral[2]
-        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = _inverse3(jac)
-        r0, r1, r2 = u0 - a0, u1 - a1, u2 - a2
-        w0 = i00 * r0 + i01 * r1 + i02 * r2  # J^-1 (u - Jd qd)
-        w1 = i10 * r0 + i11 * r1 + i12 * r2
-        w2 = i20 * r0 + i21 * r1 + i22 * r2
-        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = mass
-        t0 = m00 * w0 + m01 * w1 + m02 * w2 + bias[0]  # = J^T F
-        t1 = m10 * w0 + m11 * w1 + m12 * w2 + bias[1]
-        t2 = m20 * w0 + m21 * w1 + m22 * w2 + bias[2]
-        force = [i00 * t0 + i10 * t1 + i20 * t2, i01 * t0 + i11 * t1 + i21 * t2, i02 * t0 + i12 * t1 + i22 * t2]
-        tau = [t0, t1, t2]
+            gains = self._gain_floats = (
+                tuple(self.kp.tolist()), tuple(self.kv.tolist()), None if ki is None else tuple(ki.tolist())
+            )
+        kp, kv, ki_floats = gains
+        # u = X_d_ddot + Kv (X_d_dot - X_dot) + Kp E (+ Ki S), per axis in the numpy expression's order, then
+        # F = M J^-1 (u - Jd qd) + c + g and tau = J^T F (plant.platform_kernels.task_space_effort)
+        with_integral = integral is not None
+        s = tuple(integral) if with_integral else _ZERO3  # type: ignore[arg-type]
+        ki = ki_floats if with_integral else kp
+        done = None
+        if floats.law_pass is not None:  # the terms and the arithmetic in one compiled call
+            done = floats.law_pass(qv, qdv, floats.reflected_rows, tuple(rp), tuple(rv), tuple(ra), kp, kv, ki, s,
+                                   with_integral)  # fmt: skip
+        if done is not None:
+            tau, xd, error, force, x = done
+        else:
+            mass, bias, jac, x, a = floats.all_terms(qv, qdv)
+            v0, v1, v2 = qdv.tolist()
+            singular, det, tau, xd, error, force = _task_space_effort(
+                mass, bias, jac, x, a, v0, v1, v2, rp, rv, ra, kp, kv, ki, s, with_integral
+            )
+            if singular:
+                raise SingularityError(f"the Jacobian is singular (det = {det!r})")
         if self.friction is not None:
-            tau = [t + f for t, f in zip(tau, self.friction.torque_floats(qdl))]
+            tau = [t + f for t, f in zip(tau, self.friction.torque_floats(qdv.tolist()))]
         self._last = None
         self._last_floats = (x, xd, error, force)
         return np.array(tau), error

@@ -355,8 +355,12 @@ def test_the_float_path_asks_a_model_without_combined_terms_one_term_at_a_time()
 
 
 def test_a_singular_jacobian_is_refused_by_the_float_path() -> None:
+    singular, z = ((1.0, 2.0, 3.0), (2.0, 4.0, 6.0), (0.0, 0.0, 1.0)), (0.0, 0.0, 0.0)
+    law = cl.ComputedTorqueIntegral(COUPLED)
+    law._floats.law_pass = None  # the terms' path (the one-pass law reports it as a status, then takes this one)
+    law._floats.all_terms = lambda q, qd: (singular, z, singular, z, z)  # type: ignore[method-assign]
     with pytest.raises(cl.SingularityError, match="singular"):
-        cl._inverse3(((1.0, 2.0, 3.0), (2.0, 4.0, 6.0), (0.0, 0.0, 1.0)))
+        law.update(0.0, np.array(PLATFORM.home_configuration()), np.zeros(3), Reference(np.zeros(3), np.zeros(3), np.zeros(3)))
 
 
 @settings(max_examples=60, deadline=None)
