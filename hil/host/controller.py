@@ -67,7 +67,7 @@ from canopen_dict.indices import MotorDataSub, ODIndex
 from canopen_dict.units import TAU, a_to_ma, lines_to_counts_per_turn
 from plant.transmission import Coupling, GearTransmission, LinearTransmission
 
-from .control_laws import ControlLaw, _ReadOnlyArray, sign_float
+from .control_laws import _F64, ControlLaw, _ReadOnlyArray, sign_float
 from .epos2 import (
     CURRENT_MODE_SYNC,
     DriveState,
@@ -314,15 +314,16 @@ class _Rows:
         self._floats: list[tuple[float, ...]] = []
         self._ints: list[tuple[int, ...]] = []
         self._bools: list[tuple[bool, ...]] = []
-        # Per table: (record field, first column, last column + 1, width of the field: 0 for one per cycle).
-        self._layout: list[tuple[str, list[tuple[str, int, int, int]]]] = []
+        # Per table: (record field, first column, last column + 1, width of the field: None for one per cycle).
+        self._layout: list[tuple[str, list[tuple[str, int, int, int | None]]]] = []
         self._widths: list[int] = []
         for table, columns in (("_floats", _FLOAT_COLUMNS), ("_ints", _INT_COLUMNS), ("_bools", _BOOL_COLUMNS)):
             at, spans = 0, []
             for name, width in columns:
-                m = {"1": 0, "n": n_joints, "r": n_reference}[width]
-                spans.append((name, at, at + max(m, 1), m))
-                at += max(m, 1)
+                m = {"1": None, "n": n_joints, "r": n_reference}[width]
+                size = 1 if m is None else m
+                spans.append((name, at, at + size, m))
+                at += size
             self._layout.append((table, spans))
             self._widths.append(at)
 
@@ -360,7 +361,7 @@ class _Rows:
             target_dtype = getattr(rec, spans[0][0]).dtype
             values = np.array(getattr(self, table), dtype=target_dtype)
             for name, first, last, m in spans:
-                getattr(rec, name)[rows] = values[:, first] if m == 0 else values[:, first:last]
+                getattr(rec, name)[rows] = values[:, first] if m is None else values[:, first:last]
             setattr(self, table, [])
         self._done += count
 
@@ -377,7 +378,6 @@ def _flat_floats(values: Any) -> list[float]:
     return np.asarray(values, dtype=float).ravel().tolist()  # type: ignore[no-any-return]
 
 
-_F64 = np.dtype(np.float64)
 #: The record's fields in :class:`_Rows`'s three tables, with their widths: one per cycle, per joint, per
 #: reference coordinate.
 _FLOAT_COLUMNS = (
