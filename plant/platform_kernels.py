@@ -329,8 +329,8 @@ def rehab_task_law(
 ) -> tuple[int, float, Three, Three, Three, Three, Three]:
     """:func:`rehab_task_terms` with ``reflected`` added to ``M`` entry by entry, then :func:`task_space_effort`.
 
-    ``(status, det J, tau, X_dot, E, F, X)``: ``status`` that of :func:`rehab_task_terms` when it failed, 1 for a
-    singular ``J`` (as :func:`task_space_effort`; the rest zeros or meaningless then), else ``OK``. One call for
+    ``(status, det J, tau, X_dot, E, F, X)``: ``status`` that of :func:`rehab_task_terms` when it failed,
+    :data:`REHAB_TASK_SINGULAR_J` for a singular ``J`` (the rest zeros or meaningless then), else ``OK``. One call for
     what a host's task-space law on the platform with its rotors (``hil.cosim.CoupledPlant``) computes per sample.
     """
     status, m, _, _, bias, jac, pose, a = rehab_task_terms(prm, t1, t2, x, t1d, t2d, xd)
