@@ -840,7 +840,15 @@ class CoSimulation:
         #: tick; the 1 kHz tasks' and services', at a whole millisecond), as ``(node_id, frame)`` in the drives'
         #: order (:meth:`run_quiet_ticks`); the scheduler sends them as that tick's and empties the list.
         self.last_tick_frames: list[tuple[int, CanFrame]] = []
-        self._quiet_rows: list[Any] = []
+        # The plant's and the shafts' state after a quiet stretch stays in the compiled loop's arrays until something
+        # else needs it (_take_state): (the state array, the record's bytes, where the last row's motor torques start
+        # in them); None: the lists above hold it. Consecutive stretches then hand it over without a conversion.
+        self._held: tuple[Vector, memoryview, int] | None = None
+        # Per quiet plan (built with it, _quiet_drives_for): each drive's begin_quiet_ticks, end_quiet_ticks, node ID
+        # and its row of the plan's drive array (a memoryview, kept: a drive writes its constants into a row only when
+        # the row object changes); and the plan they belong to.
+        self._quiet_drives: tuple[tuple[Callable[..., Any], Callable[..., Any], int, memoryview], ...] = ()
+        self._quiet_drives_plan: tuple[Any, ...] | None = None
         # Built (and compiled, or loaded from numba's cache) now, not at the first quiet tick: a real-time run
         # must not stall there.
         self._quiet_plan: tuple[Any, ...] | tuple[()] | None = self._make_quiet_plan()
@@ -858,21 +866,29 @@ class CoSimulation:
     @property
     def state(self) -> Vector:
         """The plant state ``x = [q, qd]`` at ``now_us`` as of the last plant step (a copy)."""
+        if self._held is not None:
+            self._take_state()
         return np.array(self._x)
 
     @property
     def q(self) -> Vector:
         """Joint positions (a copy)."""
+        if self._held is not None:
+            self._take_state()
         return np.array(self._x[: self._n])
 
     @property
     def qd(self) -> Vector:
         """Joint velocities (a copy)."""
+        if self._held is not None:
+            self._take_state()
         return np.array(self._x[self._n :])
 
     @property
     def motor_torques_nm(self) -> Vector:
         """The motor torques of the last plant step (a copy)."""
+        if self._held is not None:
+            self._take_state()
         return np.array(self._motor_torque)
 
     @property
@@ -887,6 +903,8 @@ class CoSimulation:
         rest and their torques go into the fixture. Use it to configure drives without the mechanism
         falling, then :meth:`release` it.
         """
+        if self._held is not None:
+            self._take_state()
         n = self._n
         self._clamped = True
         self._release_us = None
@@ -974,6 +992,8 @@ class CoSimulation:
         return frames
 
     def _tick(self, t_us: int) -> None:
+        if self._held is not None:  # after a quiet stretch: the state back into the lists this tick works on
+            self._take_state()
         drives = self.drives
         frames = self._frames
         torque_sum = self._torque_sum
@@ -1044,46 +1064,70 @@ class CoSimulation:
         if self.external_force is not None or self._ticks_in_step != 0 or any(self._frames):
             return 0
         loop, prm, cpl, maps, state, drv, scratch = plan
-        rows = self._quiet_rows
-        if not rows or rows[0].obj.base is not drv:
-            # One memoryview of each drive's row, kept: a drive writes its constants into a row only when the row
-            # object (or what they come from) changes, and fills and reads a memoryview with a struct call a block.
-            rows = self._quiet_rows = [memoryview(drv[i]) for i in range(len(self.drives))]
+        if self._quiet_drives_plan is not plan:
+            self._quiet_drives_for(plan)
+        drives = self._quiet_drives
         ticks = max_ticks
-        for drive, row in zip(self.drives, rows):
-            ticks = drive.begin_quiet_ticks(now_us, ticks, row)  # type: ignore[attr-defined]
+        for begin, _, _, row in drives:
+            ticks = begin(now_us, ticks, row)
             if ticks <= 0:
                 return 0
-        n = self._n
-        pack_state, rec, rec_bytes, unpack_torques = self._quiet_buffers
-        pack_state(state, 0, *self._x, *self._theta, *self._omega, *self._alpha)  # n == 3: 15 floats
+        pack_state, rec, rec_bytes, _ = self._quiet_buffers
         if ticks > rec.shape[0]:  # never: a stretch ends at the next whole millisecond at the latest
             return 0
+        held = self._held
+        if held is None or held[0] is not state:  # the lists hold the state (or another plan's array does)
+            if held is not None:
+                self._take_state()
+            pack_state(state, 0, *self._x, *self._theta, *self._omega, *self._alpha)  # n == 3: 15 floats
         error: BaseException | None = None
         if segment is None:
             ran = int(loop(prm, cpl, maps, state, drv, scratch, rec, ticks, self._clamped, self._step_s, _TICK_S))
         else:
             ran, error = self._run_quiet_parts(now_us, ticks, segment)
-        if ran == 0:
+        if ran == 0:  # nothing ran, nothing written: the state is where it was (lists or array)
             if error is not None:
                 raise error
             return 0
         self._record_quiet_rows(now_us, ran)
         made = self.last_tick_frames
-        for drive, row in zip(self.drives, rows):  # the rows the loop left its results in
-            frames = drive.end_quiet_ticks(now_us, ran, row)  # type: ignore[attr-defined]
+        for _, end, node_id, row in drives:  # the rows the loop left its results in
+            frames = end(now_us, ran, row)
             if frames:  # the last tick's: the frames taken in made them, or its 1 kHz tasks and services did
-                made.extend([(drive.node_id, frame) for frame in frames])
-        values = state.tolist()
-        self._x = values[: 2 * n]
-        self._theta = values[6:9]
-        self._omega = values[9:12]
-        self._alpha = values[12:15]
-        self._motor_torque = list(unpack_torques(rec_bytes, (ran - 1) * _RECORD_ROW_BYTES + _TORQUE_COLUMNS_AT))
+                made.extend([(node_id, frame) for frame in frames])
+        # The state stays in the arrays (the next stretch starts from them); _take_state moves it back to the lists.
+        self._held = (state, rec_bytes, (ran - 1) * _RECORD_ROW_BYTES + _TORQUE_COLUMNS_AT)
         self._next_tick_us = now_us + ran * TICK_US
         if error is not None:
             raise error
         return ran
+
+    def _quiet_drives_for(self, plan: tuple[Any, ...]) -> None:
+        """The drives' side of ``plan`` (:attr:`_quiet_drives`): their quiet-tick methods, node IDs and rows."""
+        drv = plan[5]
+        self._quiet_drives = tuple(
+            (drive.begin_quiet_ticks, drive.end_quiet_ticks, drive.node_id, memoryview(drv[i]))  # type: ignore[attr-defined]
+            for i, drive in enumerate(self.drives)
+        )
+        self._quiet_drives_plan = plan
+
+    def _take_state(self) -> None:
+        """Take the state a quiet stretch left in its arrays (:attr:`_held`) back into the lists the ticks use.
+
+        The plant state, the motor angles, speeds and accelerations (the state array's 15 floats) and the motor
+        torques of the stretch's last record row. Called by everything that reads or writes those lists outside
+        :meth:`run_quiet_ticks` (a tick run the ordinary way, :meth:`clamp`, the state properties) before it does.
+        """
+        assert self._held is not None
+        state, rec_bytes, torques_at = self._held
+        values = state.tolist()
+        self._x = values[:6]
+        self._theta = values[6:9]
+        self._omega = values[9:12]
+        self._alpha = values[12:15]
+        unpack_torques = self._quiet_buffers[3]
+        self._motor_torque = list(unpack_torques(rec_bytes, torques_at))
+        self._held = None
 
     def _run_quiet_parts(
         self, now_us: int, ticks: int, segment: Callable[[int, int], int]
