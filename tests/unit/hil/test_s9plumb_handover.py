@@ -89,3 +89,23 @@ def test_a_stretch_leaves_the_state_in_the_arrays_and_a_tick_takes_it_back() -> 
     assert cosim._held is not None  # a stretch ran last: the lists are stale
     cosim.run_until(cosim.now_us + 100)  # one tick the ordinary way, without a bus
     assert cosim._held is None
+
+
+def test_a_new_quiet_plan_mid_run_gets_its_own_drive_rows() -> None:
+    # The drives' rows are taken per plan: after the plan is replaced (here by the loop's Python source on fresh
+    # arrays, as tests/unit/hil/test_cosim_quiet_ticks.py does before a run), the drives fill the new plan's rows.
+    plain, plain_network = _machine(False)[:2]
+    cosim, network, counted, _ = _machine(True)
+    for machine in (plain_network, network):
+        machine.run_until(machine.now_us + 1500)
+    before = counted[0]
+    plan = cosim._make_quiet_plan()
+    if not plan:
+        pytest.skip("no quiet plan without the compiled kernels")
+    _, prm, cpl = cosim.plant._midpoint_kernel
+    cosim._quiet_plan = (getattr(plan[0], "py_func", plan[0]), prm, cpl, *plan[3:])
+    for machine in (plain_network, network):
+        machine.run_until(machine.now_us + 2500)
+    assert counted[0] > before
+    assert _observe(cosim) == _observe(plain)
+    np.testing.assert_array_equal(cosim.history().q, plain.history().q)
