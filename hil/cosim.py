@@ -840,6 +840,9 @@ class CoSimulation:
         #: tick; the 1 kHz tasks' and services', at a whole millisecond), as ``(node_id, frame)`` in the drives'
         #: order (:meth:`run_quiet_ticks`); the scheduler sends them as that tick's and empties the list.
         self.last_tick_frames: list[tuple[int, CanFrame]] = []
+        #: Whether the drives' (joint) order is ascending node IDs, so that :attr:`last_tick_frames` come in node-ID
+        #: order (the scheduler sorts them otherwise).
+        self.frames_in_node_order: bool = node_ids == sorted(node_ids)
         # The plant's and the shafts' state after a quiet stretch stays in the compiled loop's arrays until something
         # else needs it (_take_state): (the state array, the record's bytes, where the last row's motor torques start
         # in them); None: the lists above hold it. Consecutive stretches then hand it over without a conversion.

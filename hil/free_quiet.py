@@ -121,6 +121,9 @@ class FreeQuietGroup:
         made (a SYNC's TxPDOs; the stretch is then one tick), and those of a tick at a whole millisecond (its 1 kHz
         tasks and services run after the kernel, in ``end_quiet_ticks``), as ``(node_id, frame)`` in the drives'
         order; the scheduler sends them as that tick's and empties the list.
+    frames_in_node_order : bool
+        Whether the drives' order is ascending node IDs, so that :attr:`last_tick_frames` come in node-ID order
+        (the scheduler sorts them otherwise).
     min_ticks : int
         The shortest stretch worth running here (default 2): handing the drives' state over (``begin_quiet_ticks``
         and ``end_quiet_ticks``, which rewrite a row's constant columns only when they change) still costs about
@@ -134,6 +137,8 @@ class FreeQuietGroup:
         self.ports: tuple[EposDrive, ...] = tuple(drives)
         self.quiet_ticks = quiet_ticks
         self.last_tick_frames: list[tuple[int, CanFrame]] = []
+        node_ids = [drive.node_id for drive in self.ports]
+        self.frames_in_node_order: bool = node_ids == sorted(node_ids)
         n = len(self.ports)
         self._drv = np.zeros((n, FREE_QUIET_FIELDS))
         self._scratch = np.zeros_like(self._drv)

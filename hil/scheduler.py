@@ -296,6 +296,17 @@ class Scheduler:
         # Each drive's node ID and receive, taken once (a delivery calls them for every frame and drive).
         self._node_ids = tuple(drive.node_id for drive in self.drives)
         self._receivers = tuple(drive.receive for drive in self.drives)
+        # Step (a)'s recipients, per sender: a drive's frame goes to the others (by the sender's index in
+        # self.drives, and by its node ID for a frame injected in a drive's name); a frame from outside to all.
+        self._others = tuple(
+            tuple(receive for j, receive in enumerate(self._receivers) if j != i) for i in range(len(self.drives))
+        )
+        self._others_of = dict(zip(self._node_ids, self._others))
+        # Whether the frames a quiet stretch ends with (the group's last_tick_frames, in its drives' order) are in
+        # node-ID order already, so that _send_made need not sort them.
+        self._made_in_order = bool(getattr(self._quiet_group, "frames_in_node_order", False))
+        # A free group's wait for its kernel (run_until calls it before a stretch); None: nothing to wait for.
+        self._wait_ready: Callable[[], object] | None = getattr(self._quiet_group, "wait_ready", None)
         # Each drive's latches_only (a co-simulation port's drive's), for stretches that run through deliveries
         # (run_quiet on a timed medium); None if a drive has none.
         checks = [getattr(getattr(drive, "drive", drive), "latches_only", None) for drive in self.drives]
@@ -353,29 +364,28 @@ class Scheduler:
 
     def _deliver(self, t_us: int) -> None:
         """Step (a) with the ideal medium: the drives' own frames of the previous tick, then the outside frames."""
-        receivers = self._receivers
         echo = self._echo
         if echo:
             self._echo = []
+            others = self._others
             for sender, frame in echo:
-                stamped = _stamped(frame, t_us)
-                for index, receive in enumerate(receivers):
-                    if index != sender:
-                        receive(stamped)
+                stamped = frame if frame.timestamp_us == t_us else restamped(frame, t_us)
+                for receive in others[sender]:
+                    receive(stamped)
         inbox = self._inbox
         if inbox:
             monitor = self.monitor
-            node_ids = self._node_ids
+            others_of = self._others_of
+            everyone = self._receivers
             while inbox:
                 frame, origin = inbox.popleft()
-                stamped = _stamped(frame, t_us)
+                stamped = frame if frame.timestamp_us == t_us else restamped(frame, t_us)
                 self._queued += 1
                 self._frames_in += 1
                 if monitor is not None:
                     monitor(stamped)
-                for node_id, receive in zip(node_ids, receivers):
-                    if node_id != origin:
-                        receive(stamped)
+                for receive in others_of.get(origin, everyone):  # type: ignore[call-overload]
+                    receive(stamped)
 
     def _advance_and_send(self, t_us: int) -> None:
         """Steps (b) and (c) with the ideal medium, then ``now_us`` on by one tick."""
@@ -478,13 +488,14 @@ class Scheduler:
         ValueError
             If ``t_us`` is not a whole number of ticks or lies before ``now_us``.
         """
-        target = check_whole_ticks("t_us", t_us, self.tick_us)
-        if target < self._now_us:
-            raise ValueError(f"t_us = {target} us lies before now_us = {self._now_us} us")
-        group = self._quiet_group
-        quiet = group is not None
+        target = t_us
+        if type(target) is not int or target < self._now_us or target % self.tick_us:  # the checks, with their errors
+            target = check_whole_ticks("t_us", t_us, self.tick_us)
+            if target < self._now_us:
+                raise ValueError(f"t_us = {target} us lies before now_us = {self._now_us} us")
+        quiet = self._quiet_group is not None
         if quiet and target > self._now_us:
-            wait_ready = getattr(group, "wait_ready", None)  # free drives: the kernel may still be loading
+            wait_ready = self._wait_ready  # free drives: the kernel may still be loading
             if wait_ready is not None:
                 wait_ready()
         while self._now_us < target:
@@ -635,7 +646,11 @@ class Scheduler:
     def _send_made(self, made: list[tuple[int, CanFrame]], t_us: int) -> None:
         """Step (c) for the frames ``(node_id, frame)`` the drives made at the tick at ``t_us`` (in node-ID order)."""
         index_of = self._index_of
-        produced = [(index_of[node_id], _stamped(frame, t_us)) for node_id, frame in sorted(made, key=_first)]
+        if not self._made_in_order:
+            made = sorted(made, key=_first)
+        produced = [
+            (index_of[node_id], frame if frame.timestamp_us == t_us else restamped(frame, t_us)) for node_id, frame in made
+        ]
         medium = self.medium
         if medium is not None:
             self._enqueue(medium, produced, t_us)
