@@ -1158,8 +1158,11 @@ class CoSimulation:
         """Record the ``ran`` rows the compiled loop left from ``start_us`` on."""
         recorder = self._recorder
         if recorder is not None:  # _Recorder.extend, without its checks (the rows are C-contiguous float64)
-            recorder._times.extend(range(start_us + TICK_US, start_us + (ran + 1) * TICK_US, TICK_US))
-            recorder._rows.frombytes(self._quiet_buffers[2][: ran * _RECORD_ROW_BYTES])
+            if ran == 1:  # a stretch of one tick (a SYNC's): one time, appended (a range costs several times more)
+                recorder._times.append(start_us + TICK_US)
+            else:
+                recorder._times.extend(range(start_us + TICK_US, start_us + (ran + 1) * TICK_US, TICK_US))
+            recorder._rows.frombytes(self._quiet_record_bytes[ran])
 
     def _make_quiet_plan(self) -> tuple[Any, ...] | tuple[()]:
         """The compiled quiet loop and its buffers, or ``()`` where :meth:`run_quiet_ticks` does not apply."""
@@ -1202,7 +1205,7 @@ class CoSimulation:
         # For run_quiet_ticks: the plant's state in (x, theta, omega, alpha: 15 floats) in one call; the record rows
         # (a stretch ends at the next whole millisecond at the latest: 10 ticks at most), their bytes, and the motor
         # torques of one of them (columns 6-8); for _run_quiet_parts, a view of the rows from each row on (where a
-        # part writes after the previous parts' rows).
+        # part writes after the previous parts' rows); for _record_quiet_rows, the bytes of the first k rows.
         if cosim_kernels.RECORD_WIDTH != _RECORD_COLUMNS:
             raise RuntimeError(f"the quiet loops record {cosim_kernels.RECORD_WIDTH} columns, not {_RECORD_COLUMNS}")
         rec = np.zeros((1000 // TICK_US, _RECORD_COLUMNS))
@@ -1210,6 +1213,8 @@ class CoSimulation:
             struct.Struct("=15d").pack_into, rec, memoryview(rec).cast("B"), struct.Struct("=3d").unpack_from,
         )  # fmt: skip
         self._quiet_records_from = tuple(rec[k:] for k in range(len(rec)))
+        rec_bytes = self._quiet_buffers[2]
+        self._quiet_record_bytes = tuple(rec_bytes[: k * _RECORD_ROW_BYTES] for k in range(len(rec) + 1))
         return (loop, prm, cpl, maps, np.zeros(15), drv, np.zeros_like(drv))
 
     def _derivatives_floats(self, t_s: float, x: list[float], motor_torque: Sequence[float]) -> list[float]:

@@ -137,7 +137,8 @@ class LockstepNetwork(canopen.Network):
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:  # type: ignore[override]
         """Put a frame on the bus and run the simulation until the drives have answered."""
         scheduler = self.scheduler
-        frame = new_frame(int(can_id), bytes(data), bool(remote), False, None, scheduler.now_us, False)
+        now_us = scheduler.now_us
+        frame = new_frame(int(can_id), bytes(data), bool(remote), False, None, now_us, False)
         sent = self.sent
         sent.append(frame)
         if len(sent) > self._log_capacity:
@@ -154,7 +155,7 @@ class LockstepNetwork(canopen.Network):
             for tap in self.taps:
                 tap(frame)
             scheduler.inject(frame)
-            scheduler.run_until(scheduler.now_us + self.response_time_us)  # a whole number of ticks (checked)
+            scheduler.run_until(now_us + self.response_time_us)  # a whole number of ticks (checked)
             return
         scheduler.inject(frame)
         self._settle(frame)
