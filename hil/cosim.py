@@ -1097,7 +1097,8 @@ class CoSimulation:
         for _, end, node_id, row in drives:  # the rows the loop left its results in
             frames = end(now_us, ran, row)
             if frames:  # the last tick's: the frames taken in made them, or its 1 kHz tasks and services did
-                made.extend([(node_id, frame) for frame in frames])
+                for frame in frames:
+                    made.append((node_id, frame))
         # The state stays in the arrays (the next stretch starts from them); _take_state moves it back to the lists.
         self._held = (state, rec_bytes, (ran - 1) * _RECORD_ROW_BYTES + _TORQUE_COLUMNS_AT)
         self._next_tick_us = now_us + ran * TICK_US
