@@ -1048,7 +1048,9 @@ class CoSimulation:
         ticking one by one. It applies to the default plant step (one tick) and midpoint rule, a plant with a
         compiled quiet loop (seed 003's platform, seed 000's Delta), no external force, and :class:`epos.EposDrive`
         drives (the mechanism held or not); it is off when the kernels are not compiled (``EPOS_HIL_NO_JIT``), where
-        ticking one by one is faster.
+        ticking one by one is faster. The plant's and the shafts' state stays in the loop's arrays after a stretch, where
+        the next stretch starts from it; a tick run the ordinary way, :meth:`clamp` and the state properties take it
+        back first (``_take_state``).
 
         ``segment(start_us, ticks_left)``, if given, is called once the drives have said how many ticks are quiet,
         and again after each part of the stretch: it returns how many of the ``ticks_left`` ticks from ``start_us``
