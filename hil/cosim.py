@@ -1048,9 +1048,9 @@ class CoSimulation:
         ticking one by one. It applies to the default plant step (one tick) and midpoint rule, a plant with a
         compiled quiet loop (seed 003's platform, seed 000's Delta), no external force, and :class:`epos.EposDrive`
         drives (the mechanism held or not); it is off when the kernels are not compiled (``EPOS_HIL_NO_JIT``), where
-        ticking one by one is faster. The plant's and the shafts' state stays in the loop's arrays after a stretch, where
-        the next stretch starts from it; a tick run the ordinary way, :meth:`clamp` and the state properties take it
-        back first (``_take_state``).
+        ticking one by one is faster. The plant's and the shafts' state stays in the loop's arrays after a stretch,
+        where the next stretch starts from it; a tick run the ordinary way, :meth:`clamp` and the state properties
+        take it back first (``_take_state``).
 
         ``segment(start_us, ticks_left)``, if given, is called once the drives have said how many ticks are quiet,
         and again after each part of the stretch: it returns how many of the ``ticks_left`` ticks from ``start_us``
@@ -1110,10 +1110,10 @@ class CoSimulation:
 
     def _quiet_drives_for(self, plan: tuple[Any, ...]) -> None:
         """The drives' side of ``plan`` (:attr:`_quiet_drives`): their quiet-tick methods, node IDs and rows."""
-        drv = plan[5]
+        rows = [memoryview(plan[5][i]) for i in range(len(self.drives))]
         self._quiet_drives = tuple(
-            (drive.begin_quiet_ticks, drive.end_quiet_ticks, drive.node_id, memoryview(drv[i]))  # type: ignore[attr-defined]
-            for i, drive in enumerate(self.drives)
+            (drive.begin_quiet_ticks, drive.end_quiet_ticks, drive.node_id, row)  # type: ignore[attr-defined]
+            for drive, row in zip(self.drives, rows)
         )
         self._quiet_drives_plan = plan
 

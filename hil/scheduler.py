@@ -649,7 +649,8 @@ class Scheduler:
         if not self._made_in_order:
             made = sorted(made, key=_first)
         produced = [
-            (index_of[node_id], frame if frame.timestamp_us == t_us else restamped(frame, t_us)) for node_id, frame in made
+            (index_of[node_id], frame if frame.timestamp_us == t_us else restamped(frame, t_us))
+            for node_id, frame in made
         ]
         medium = self.medium
         if medium is not None:
