@@ -11,7 +11,10 @@ current set-points every 1 ms). Configuration (SDO, NMT, enable) is not timed; `
 - ``rrr``: seed 002's arm (Table 3, its 96:1 motors with the plausible 0.04 mH winding), ``PdComputedTorque``
   holding a joint set-point.
 
-The real-time factor is simulated seconds per wall second (above 1: faster than real time). Each system runs
+The real-time factor is simulated seconds per wall second (above 1: faster than real time). The garbage collector
+runs a full collection (``gc.collect()``) after the build, before the clock starts: a collection that walks every
+object the imports and the build made takes tens of milliseconds, and would land in some one-second repeats and not
+in others (a full collection of those objects is a one-off for a run, not a cost per cycle). Each system runs
 ``--repeats`` times; the median is quoted. Two runs of one system must give the same records bit for bit
 (``deterministic=1``).
 
@@ -28,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import hashlib
 import time
 from collections.abc import Callable
@@ -130,6 +134,9 @@ SYSTEMS: dict[str, Callable[[], Bench]] = {"rehab": build_rehab, "delta": build_
 def run_once(build: Callable[[], Bench], seconds: float) -> tuple[float, str]:
     """Wall time of ``seconds`` of lockstep simulation, and a digest of what it produced."""
     bench = build()
+    # The build's garbage and long-lived objects are collected before the clock starts: else a full collection
+    # (tens of ms, walking every object the imports and the build made) lands in some repeats and not in others.
+    gc.collect()
     start = time.perf_counter()
     record = bench.controller.run(seconds)
     wall = time.perf_counter() - start
@@ -175,6 +182,7 @@ def breakdown(build: Callable[[], Bench], seconds: float) -> dict[str, float]:
         setattr(owner, attribute, timed)
 
     bench = build()
+    gc.collect()  # as in run_once
     wrap(cosim_module.CoSimulation, "_plant_step", "plant")
     wrap(cosim_module.CoSimulation, "_tick", "tick")
     wrap(cosim_module.CoSimulation, "run_quiet_ticks", "quiet")

@@ -6,7 +6,10 @@ others at the next tick). The scenarios put a simulated 1 Mbit/s bus between the
 CAN trace recorded: this is what a user of ``epos-hil demo`` waits for. Each scenario is run with
 ``hil.scenario.run.run_lockstep`` for ``--seconds`` of simulated time; the figure is the time between the end of
 the first cycle and the end of the last (the ``progress`` callback's), so that building the machine, the
-configuration over SDO and the report are not in it.
+configuration over SDO and the report are not in it. At the end of the first cycle, before the clock starts, the
+garbage collector runs a full collection (``gc.collect()``): one that walks every object the imports and the build
+made takes tens of milliseconds, and would land in some repeats and not in others (a one-off for a run, not a cost
+per cycle).
 
 - ``rehab3``: seed 003's platform, computed torque with the integral term (the main job);
 - ``delta``: seed 000's Delta, computed torque on eq. 74's path;
@@ -21,6 +24,7 @@ Run: ``.venv/bin/python bench/scenario_lockstep.py [--seconds 2.0] [--repeats 3]
 from __future__ import annotations
 
 import argparse
+import gc
 import hashlib
 import time
 
@@ -38,6 +42,8 @@ def run_once(name: str, seconds: float) -> tuple[float, float, str]:
     marks: list[float] = []
 
     def progress(done: int, of: int) -> None:
+        if done == 1:
+            gc.collect()  # the build's garbage and long-lived objects, before the clock starts (module docstring)
         if done == 1 or done == of:
             marks.append(time.perf_counter())
 
