@@ -217,6 +217,7 @@ def _is_float64_buffer(row: object) -> bool:
 # quiet ticks only with the I2t limit (the caller stops before that tick).
 _QUIET_STABLE_OBJECTS: Final = frozenset({(int(ODIndex.STATUSWORD), 0)})
 _SLOW_TICK_S = SLOW_TICK_US * 1e-6
+_MA_PER_A: Final = a_to_ma(1.0)  # the factor a_to_ma multiplies by (1000, an int: the same product)
 _LIMIT_BITS = NEGATIVE_LIMIT_BIT | POSITIVE_LIMIT_BIT
 _INT32_MASK = 0xFFFFFFFF
 _UINT32_OFF = 0xFFFFFFFF  # 0x6065 / 0x6067: this value switches the check off
@@ -465,7 +466,21 @@ class EposDrive:
 
     @staticmethod
     def _to_int16_ma(current_a: float) -> int:
-        ma = a_to_ma(current_a)
+        """``current_a`` in mA as ``a_to_ma`` rounds it (half away from zero), saturated to INT16.
+
+        A TxPDO samples 0x6078 at every SYNC: ``a_to_ma``'s arithmetic is repeated here for the values that
+        saturate nowhere near (two calls fewer); the rest (large, infinite, NaN) go through it, which raises
+        what it raises.
+        """
+        ma = current_a * _MA_PER_A
+        if -40000.0 < ma < 40000.0:
+            magnitude = abs(ma)
+            whole = math.floor(magnitude)
+            if magnitude - whole >= 0.5:  # exact, as in round_half_away
+                whole += 1
+            ma = -whole if ma < 0 else whole
+        else:
+            ma = a_to_ma(current_a)
         return -32768 if ma < -32768 else 32767 if ma > 32767 else ma  # max/min cost ten times as much
 
     def _validate_mode(self, _sub: int, value: int | bytes) -> None:
