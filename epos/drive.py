@@ -1270,8 +1270,23 @@ class EposDrive:
         the PDO service, once the fixed identifiers (``_control_ids``) are ruled out; every other frame (NMT, error
         control, SDO, extended, error and remote SYNC frames, any frame outside Operational) goes through
         ``_dispatch``.
+
+        A single frame due that is on no identifier looked at (another node's PDO, which a timed medium hands over
+        on its own) is counted at once, without the rest of the set-up.
         """
         inbound = self._inbound  # changed in place only: `receive` may be its append (__init__)
+        if len(inbound) == 1:
+            frame = inbound[0]
+            if (
+                frame.timestamp_us <= now_us
+                and not frame.extended
+                and not frame.error
+                and frame.can_id not in self._wanted_ids()[1]
+            ):
+                inbound.clear()
+                if self.nmt.state is not _NMT_STOPPED:  # as below: stopped, `_dispatch` does not count them
+                    self.frames_ignored += 1
+                return
         # Usually every frame latched is due (a loop that stops at the first one that is not costs less than max()
         # over the stamps for the few frames of a tick).
         for frame in inbound:
