@@ -148,10 +148,17 @@ def _sampler(codec: _TxCodec, getters: Sequence[Callable[[], Value]]) -> Callabl
     ``epos.objdict.encode_value`` encodes the integer entries a mapping can hold.
 
     The struct packs them in one call; a value it refuses (out of range, not an integer) goes through
-    ``int.to_bytes``, which raises what it always raised. Up to four getters are called by name into a tuple,
-    which costs less than ``map`` into a list: a synchronous TPDO is sampled at every SYNC.
+    ``int.to_bytes``, which raises what it always raised. A TPDO is sampled at every SYNC (an event-driven one at
+    every look for a change): with a struct, one or two getters (the usual mappings) are called by name and packed
+    in the function itself; up to four are called by name into a tuple, which costs less than ``map`` into a list.
     """
     pack, formats = codec.pack, codec.formats
+
+    def encoded(values: Sequence[Value]) -> bytes:
+        return b"".join(
+            value.to_bytes(size, "little", signed=signed)  # type: ignore[union-attr]
+            for value, (size, signed) in zip(values, formats)
+        )
 
     def packed(values: Sequence[Value]) -> bytes:
         if pack is not None:
@@ -159,12 +166,31 @@ def _sampler(codec: _TxCodec, getters: Sequence[Callable[[], Value]]) -> Callabl
                 return pack(*values)
             except struct.error:
                 pass
-        return b"".join(
-            value.to_bytes(size, "little", signed=signed)  # type: ignore[union-attr]
-            for value, (size, signed) in zip(values, formats)
-        )
+        return encoded(values)
 
     count = len(getters)
+    if count == 1 and pack is not None:
+        (a,) = getters
+
+        def sample_one() -> bytes:
+            value = a()
+            try:
+                return pack(value)  # type: ignore[misc]
+            except struct.error:
+                return encoded((value,))
+
+        return sample_one
+    if count == 2 and pack is not None:
+        a, b = getters
+
+        def sample_two() -> bytes:
+            first, second = a(), b()
+            try:
+                return pack(first, second)  # type: ignore[misc]
+            except struct.error:
+                return encoded((first, second))
+
+        return sample_two
     if count == 1:
         (a,) = getters
         return lambda: packed((a(),))
