@@ -1060,8 +1060,10 @@ class EposDrive:
             return True
         if can_id == sync_id and not frame.rtr:
             return len(frame.data) > 1 or state is not _NMT_OPERATIONAL
-        if state is _NMT_OPERATIONAL and can_id in self.pdo.can_ids:
-            return self.pdo.latches_only(frame)
+        if state is _NMT_OPERATIONAL:
+            pdo = self.pdo
+            if can_id in pdo.can_ids:
+                return pdo.latches_only_operational(frame)  # latches_only(frame), the flags and the state checked
         return True
 
     def end_quiet_ticks(self, now_us: int, ticks: int, row: Sequence[float]) -> list[CanFrame]:

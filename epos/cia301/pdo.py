@@ -542,6 +542,11 @@ class PdoService:
         source = self._nmt_state_source
         if (source() is not _OPERATIONAL) if source is not None else not self._operational:
             return True
+        return self.latches_only_operational(frame)
+
+    def latches_only_operational(self, frame: CanFrame) -> bool:
+        """:meth:`latches_only` for a caller that has checked that ``frame`` is neither extended nor an error frame
+        and that the node is in NMT Operational (the drive's, asked for every delivery inside a quiet stretch)."""
         can_id = frame.can_id
         rx = self._rx_by_id.get(can_id)
         if rx is not None:

@@ -3,7 +3,8 @@
 A timed medium hands most frames over one at a time (another node's TxPDO, say), which the intake counts as ignored
 without its set-up. Checked here, for every frame of the intake test's catalogue alone, due now or stamped a tick
 later, in each NMT state: what the general path (every due frame through ``_dispatch``) gives, and that the short cut
-is taken for another node's PDO (it skips ``_dispatch``).
+is taken for another node's PDO (it skips ``_dispatch``). And ``EposDrive.latches_only``, which hands a PDO frame in
+Operational to ``PdoService.latches_only_operational``: what ``PdoService.latches_only`` says, for the same frames.
 """
 
 from __future__ import annotations
@@ -48,3 +49,24 @@ def test_another_nodes_pdo_alone_is_counted_without_dispatch(monkeypatch: pytest
     drive.receive(CanFrame(0x182, bytes(6), timestamp_us=t))
     drive._take_inbound(t, [])
     assert drive.frames_ignored == ignored + 1 and not drive._inbound
+
+
+@pytest.mark.parametrize("state", [NmtState.OPERATIONAL, NmtState.PRE_OPERATIONAL, NmtState.STOPPED])
+def test_latches_only_asks_the_pdo_service_as_its_general_query(state: NmtState) -> None:
+    # The drive hands an Operational PDO frame to PdoService.latches_only_operational, the general query's checks made:
+    # for each catalogue frame (and its remote and short forms), what PdoService.latches_only says where the drive
+    # leaves the verdict to the PDO service.
+    drive, _ = _build()
+    drive.nmt.state = state
+    frames = list(_CATALOGUE)
+    frames += [CanFrame(f.can_id, f.data[:1], True, f.extended, 1, 0, f.error) for f in _CATALOGUE]
+    frames += [CanFrame(f.can_id, f.data[:1], False, f.extended, None, 0, f.error) for f in _CATALOGUE]
+    seen = 0
+    for frame in frames:
+        if frame.extended or frame.error:
+            assert drive.latches_only(frame)
+        elif state is NmtState.OPERATIONAL and frame.can_id in drive.pdo.can_ids:
+            seen += 1
+            assert drive.pdo.latches_only_operational(frame) is drive.pdo.latches_only(frame), frame
+            assert drive.latches_only(frame) is drive.pdo.latches_only(frame), frame
+    assert seen or state is not NmtState.OPERATIONAL
