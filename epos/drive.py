@@ -1273,22 +1273,25 @@ class EposDrive:
         control, SDO, extended, error and remote SYNC frames, any frame outside Operational) goes through
         ``_dispatch``.
 
-        A single frame due that is on no identifier looked at (another node's PDO, which a timed medium hands over
-        on its own) is counted at once, without the rest of the set-up.
+        A single frame due (a timed medium hands most over on their own) is taken in without the rest of the set-up
+        when it is on no identifier looked at (another node's PDO: counted) or, in NMT Operational, on a PDO
+        identifier (latched by the PDO service).
         """
         inbound = self._inbound  # changed in place only: `receive` may be its append (__init__)
         if len(inbound) == 1:
             frame = inbound[0]
-            if (
-                frame.timestamp_us <= now_us
-                and not frame.extended
-                and not frame.error
-                and frame.can_id not in self._wanted_ids()[1]
-            ):
-                inbound.clear()
-                if self.nmt.state is not _NMT_STOPPED:  # as below: stopped, `_dispatch` does not count them
-                    self.frames_ignored += 1
-                return
+            if frame.timestamp_us <= now_us and not frame.extended and not frame.error:
+                can_id = frame.can_id
+                sync_id, wanted = self._wanted_ids()
+                if can_id not in wanted:
+                    inbound.clear()
+                    if self.nmt.state is not _NMT_STOPPED:  # as below: stopped, `_dispatch` does not count them
+                        self.frames_ignored += 1
+                    return
+                if can_id != sync_id and can_id not in self._control_ids and self.nmt.state is _NMT_OPERATIONAL:
+                    inbound.clear()
+                    self.pdo.receive_operational(frame)  # as below
+                    return
         # Usually every frame latched is due (a loop that stops at the first one that is not costs less than max()
         # over the stamps for the few frames of a tick).
         for frame in inbound:
