@@ -29,6 +29,9 @@ here are compiled into these: a change of ``plant/kernels.py`` must be followed 
 on the platform with its rotors: the terms, the rotors' inertia added to ``M``, then the law's own arithmetic
 :func:`task_space_effort` (whose Python function is the law's float path on any other model), in one call.
 
+:func:`rehab_gravity` is ``RehabPlatform.gravity`` in one call: the direct kinematics, the pose and the reduction
+at rest (what a host's gear-direction rule asks of the model each cycle, ``hil.host.controller``).
+
 Failures are the status codes of :mod:`plant.kernels`, :data:`REHAB_J_X_SINGULAR` and :data:`REHAB_TASK_SINGULAR_J`
 (the caller re-runs its float methods, which raise).
 """
@@ -54,6 +57,7 @@ __all__ = [
     "lapack_solve3",
     "numpy_matmul3",
     "numpy_matvec3",
+    "rehab_gravity",
     "rehab_task_law",
     "rehab_task_terms",
     "task_space_effort",
@@ -273,6 +277,26 @@ def rehab_task_terms(
     bias = (cor[0] + grav[0], cor[1] + grav[1], cor[2] + grav[2])
     jacobian = ((0.0, 0.0, 1.0), (rows[0], rows[1], rows[2]), (rows[3], rows[4], rows[5]))  # rows x_p, y_p, z_p of B
     return OK, mass, cor, grav, bias, jacobian, (x, yp, zp), a
+
+
+@kernel
+def rehab_gravity(prm: tuple[float, ...], t1: float, t2: float, x: float) -> tuple[int, Three]:
+    """``(status, g)``: the platform's gravity efforts at ``q = (t1, t2, x)``, ``g`` zeros where a check failed.
+
+    ``plant.kernels``' direct kinematics, pose and reduction in a row with ``q_dot = 0``, as
+    ``RehabPlatform._memoised_terms`` evaluates them for ``gravity`` (the same kernels on the same floats: the same
+    bits). ``status`` is the failed kernel's code (the caller re-runs the float methods, which raise), else ``OK``.
+    """
+    status, yp, zp, _, _ = rehab_direct(prm, t1, t2, x)
+    if status != OK:
+        return status, _Z3
+    status, _, pose = rehab_pose(prm, t1, t2, x, yp, zp)
+    if status != OK:
+        return status, _Z3
+    status, _, _, grav, _ = rehab_reduce(prm, x, pose, 0.0, 0.0, 0.0)
+    if status != OK:
+        return status, _Z3
+    return OK, grav
 
 
 # -- a task-space law's arithmetic on those terms --------------------------------------------------------------

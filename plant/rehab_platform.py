@@ -479,6 +479,11 @@ class RehabPlatform(Plant):
         )
         self._m_list: tuple[float, ...] = tuple(self._m_const.tolist())
         self._memo: tuple[bytes, bytes, tuple[Any, ...]] | None = None  # _memoised_terms' last (q, qd, value)
+        # gravity() through plant.platform_kernels.rehab_gravity: the float methods it stands for are this class's.
+        self._gravity_kernel = all(
+            getattr(type(self), name) is getattr(RehabPlatform, name)
+            for name in ("_memoised_terms", "_pose_floats", "_direct_floats", "_reduce_actuated_floats", "_reduce_kernel")
+        )
         self._k1 = (1.0 - self._s) * p.l1_m  # the rods' centres follow the arms' tips with weight 1 - S
         # dV/dq_full (eq. 50) of z_p, of theta_i (times cos(theta_i)), of z_1 and z_2, of z_3.
         g0 = p.g_m_s2
@@ -1169,8 +1174,22 @@ class RehabPlatform(Plant):
         return self.dynamics_terms(q, qd).coriolis
 
     def gravity(self, q: Vector) -> Vector:
-        """Gravity efforts ``g(q) = dV/dq`` (N m, N m, N)."""
-        return np.array(self._memoised_terms(_vector(q, "q"), None)[2])
+        """Gravity efforts ``g(q) = dV/dq`` (N m, N m, N).
+
+        The value of :meth:`dynamics_terms`: the memo's when it holds this ``q``, else one call of
+        :func:`plant.platform_kernels.rehab_gravity` (the same kernels on the same floats as
+        :meth:`_memoised_terms`, which leaves the memo as it was); where a check fails there, or on a subclass
+        that overrides :meth:`_memoised_terms`, :meth:`_pose_floats` or :meth:`_reduce_actuated_floats`, through
+        :meth:`_memoised_terms` (which raises that check's error).
+        """
+        qv = _vector(q, "q")
+        memo = self._memo
+        if self._gravity_kernel and (memo is None or memo[0] != qv.tobytes()):
+            t1, t2, x = qv.tolist()
+            status, grav = platform_kernels.rehab_gravity(self._kernel_params, t1, t2, x)
+            if status == kernels.OK:
+                return np.array(grav)
+        return np.array(self._memoised_terms(qv, None)[2])
 
     def potential_energy(self, q: Vector) -> float:
         """Gravitational potential energy (J), eq. 50, zero with every body at the height of ``O`` (``z = 0``).
