@@ -597,8 +597,10 @@ class _Actuals:
 class _Plan(NamedTuple):
     """What a cycle takes from :class:`CyclicController`'s per-drive attributes, as Python numbers (per joint)."""
 
-    angles: tuple[tuple[Any, ...], ...]  # (map, transmission, home_qc, counts_per_turn as float, home_angle_rad)
-    currents: tuple[tuple[Any, ...], ...]  # (map, transmission, torque constant, current limit in mA)
+    # Per joint (_joint_plan): the transmission, or None where its scalar maps stand for it (_transmission_map),
+    # then the drive's constants and the map's (a, b, offset) or (a, b, efficiency) ((1.0, 1.0, 0.0) unused).
+    angles: tuple[tuple[Any, ...], ...]  # (transmission, home_qc, counts_per_turn as float, home_angle_rad, a, b, offset)
+    currents: tuple[tuple[Any, ...], ...]  # (transmission, torque constant, current limit in mA, a, b, efficiency)
     counts_per_turn: list[float]
     rest_speed: list[float] | None
 
@@ -898,11 +900,19 @@ class CyclicController:
         assert self.counts_per_turn is not None and self.current_limits_ma is not None
         self._subscribe()
         cpt = np.asarray(self.counts_per_turn, dtype=float).tolist()
+        unused = (1.0, 1.0, 0.0)
+        transmissions = [None if fmap is not None else t for fmap, t in zip(self._maps, self._transmissions)]
         plan = _Plan(
-            angles=tuple(zip(self._maps, self._transmissions, np.asarray(self.home_qc, dtype=np.int64).tolist(), cpt,
-                             np.asarray(self.home_angle_rad, dtype=float).tolist())),
-            currents=tuple(zip(self._maps, self._transmissions, self.torque_constants_nm_a.tolist(),
-                               np.asarray(self.current_limits_ma, dtype=np.int64).tolist())),
+            angles=tuple(
+                (t, p0, c, a0, *(unused if fmap is None else fmap[1:4]))
+                for t, fmap, p0, c, a0 in zip(transmissions, self._maps, np.asarray(self.home_qc, dtype=np.int64).tolist(),
+                                              cpt, np.asarray(self.home_angle_rad, dtype=float).tolist())
+            ),
+            currents=tuple(
+                (t, kt, limit, *(unused if fmap is None else (fmap[1], fmap[2], fmap[4])))
+                for t, fmap, kt, limit in zip(transmissions, self._maps, self.torque_constants_nm_a.tolist(),
+                                              np.asarray(self.current_limits_ma, dtype=np.int64).tolist())
+            ),
             counts_per_turn=cpt,
             rest_speed=None if self.rest_speed is None else self.rest_speed.tolist(),
         )  # fmt: skip
@@ -1004,42 +1014,40 @@ class CyclicController:
         else:
             speeds_rpm = velocity_rpm
         # theta_m = 2 pi (qc - qc_0) / cpt + theta_0, omega_m = 2 pi rpm / 60, then the transmissions.
-        # The transmissions' own operations through their maps (_transmission_map): the same bits.
+        # The transmissions' own operations through their maps (_transmission_map): the same bits (a screw's b is
+        # 1.0, and a division by 1.0 is exact: a theta / 1.0 is a theta).
         q_list, qd_list, speeds = [], [], []
-        for (fmap, t, p0, c, a0), p, v in zip(plan.angles, position_qc, speeds_rpm):
+        for (t, p0, c, a0, a, b, offset), p, v in zip(plan.angles, position_qc, speeds_rpm):
             v = float(v)
             speeds.append(v)
             angle = (p - p0) * TAU / c + a0
             omega = v * TAU / _SECONDS_PER_MINUTE
-            if fmap is None:
+            if t is None:
+                q_list.append(a * angle / b + offset)
+                qd_list.append(a * omega / b)
+            else:
                 q_list.append(t.joint_position(angle))
                 qd_list.append(t.joint_velocity(omega))
-            elif fmap[0]:
-                q_list.append(fmap[1] * angle / fmap[2] + fmap[3])
-                qd_list.append(fmap[1] * omega / fmap[2])
-            else:
-                q_list.append(fmap[1] * angle + fmap[3])
-                qd_list.append(fmap[1] * omega)
         self._speed_rpm = speeds
         q, qd = np.array(q_list), np.array(qd_list)
         # 3. The law.
         reference = self.trajectory(t_s)
         out = self.law.update(t_s, q, qd, reference)
-        if type(out) is not np.ndarray or out.dtype != np.float64:
+        if type(out) is not np.ndarray or out.dtype is not _F64:  # (asarray returns another float64 array itself)
             out = np.asarray(out, dtype=float)
         tau = out if self.output == "torque" else self.law.joint_torque_from_voltage(out, qd)  # type: ignore[attr-defined]
         tau_list = out.tolist() if tau is out else np.asarray(tau, dtype=float).tolist()
         # 4. Currents.
         qd_branch = qd_list if plan.rest_speed is None else self._branch_speeds(q, tau_list, qd_list, plan.rest_speed)
         tau_m, current_a, setpoint, clipped = [], [], [], []
-        for (fmap, t, kt, limit), e, v in zip(plan.currents, tau_list, qd_branch):
-            if fmap is None:
-                m = t.motor_torque_for(e, v)
+        for (t, kt, limit, a, b, efficiency), e, v in zip(plan.currents, tau_list, qd_branch):
+            if t is None:
+                ideal = a * e / b
+                # the gear's efficiency by the power's direction (plant.transmission's _motor_from_effort: the signs
+                # of e and v opposite; a NaN has no sign there either)
+                m = efficiency * ideal if (e > 0.0 and v < 0.0) or (e < 0.0 and v > 0.0) else ideal / efficiency
             else:
-                gear, a, b, _, efficiency = fmap
-                ideal = a * e / b if gear else a * e
-                # the gear's efficiency by the power's direction (plant.transmission's _motor_from_effort)
-                m = efficiency * ideal if ((e > 0.0) - (e < 0.0)) * ((v > 0.0) - (v < 0.0)) < 0 else ideal / efficiency
+                m = t.motor_torque_for(e, v)
             i = m / kt
             ma = a_to_ma(i)
             tau_m.append(m)
