@@ -1052,8 +1052,12 @@ class CyclicController:
             ma = a_to_ma(i)
             tau_m.append(m)
             current_a.append(i)
-            clipped.append(abs(ma) > limit)
-            setpoint.append(-limit if ma < -limit else limit if ma > limit else ma)
+            if abs(ma) > limit:
+                clipped.append(True)
+                setpoint.append(limit if ma > 0 else -limit)
+            else:
+                clipped.append(False)
+                setpoint.append(ma)
         # 5. RxPDOs: applied at the next SYNC; queued together, as a CAN controller takes them. Lockstep, when the
         # next cycle follows at once (run), the simulation runs on to its start in the same run (one stretch of
         # quiet ticks): the same ticks as running there at the next cycle's start.
