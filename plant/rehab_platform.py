@@ -499,6 +499,10 @@ class RehabPlatform(Plant):
                 + self._gravity_weights
             )
         )
+        if self._gravity_kernel:
+            # Loaded now (from numba's cache, some milliseconds, once per process), not at a host's first cycle, where
+            # a real-time host would miss SYNC slots; the value is not used.
+            platform_kernels.rehab_gravity(self._kernel_params, 0.0, 0.0, 0.0)
 
     # -- parameters ---------------------------------------------------------------------------------------
 

@@ -82,3 +82,20 @@ def test_a_failed_check_raises_what_the_float_path_raises(q) -> None:  # type: i
 def test_some_of_those_configurations_fail() -> None:
     with pytest.raises(WorkspaceError):
         PLATFORM.gravity(np.array([0.3, 0.25, 10.0]))
+
+
+
+def test_the_gravity_kernel_is_called_when_the_platform_is_built(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[tuple[float, ...]] = []
+    kernel = platform_kernels.rehab_gravity
+
+    def recording(prm, *q):  # type: ignore[no-untyped-def]
+        calls.append(q)
+        return kernel(prm, *q)
+
+    monkeypatch.setattr(platform_kernels, "rehab_gravity", recording)
+    platform = RehabPlatform(PLATFORM.params)
+    assert calls == [(0.0, 0.0, 0.0)]  # at construction
+    assert _FloatPath(PLATFORM.params) is not None and len(calls) == 1  # not for the float path
+    platform.gravity(np.array([0.3, 0.25, 0.01]))
+    assert len(calls) == 2
