@@ -313,6 +313,11 @@ class Scheduler:
         self._latch_checks: tuple[Callable[[CanFrame], bool], ...] | None = (
             tuple(checks) if all(callable(check) for check in checks) else None  # type: ignore[arg-type]
         )
+        # A timed medium's recipients per sender, taken once: (node ID, receive, latches_only) of every drive but
+        # the sender (by node ID), or of every drive (a frame from outside, an error frame: _timed_everyone).
+        everyone = tuple(zip(self._node_ids, self._receivers, checks))
+        self._timed_everyone = everyone
+        self._timed_others_of = {node_id: tuple(r for r in everyone if r[0] != node_id) for node_id in self._node_ids}
 
     @property
     def now_us(self) -> int:
@@ -447,13 +452,17 @@ class Scheduler:
     def _hand_out(self, deliveries: list[Delivery]) -> None:
         """Step (a)'s second half with a timed medium: each delivery to the monitor, the drives and the sink."""
         monitor = self.monitor
-        node_ids = self._node_ids
-        receivers = self._receivers
+        others_of = self._timed_others_of
+        everyone = self._timed_everyone
         for frame, origin, offline in deliveries:
             if monitor is not None:
                 monitor(frame)
-            for node_id, receive in zip(node_ids, receivers):
-                if node_id != origin and node_id not in offline:
+            if offline:  # some drives are bus-off
+                for node_id, receive, _ in others_of.get(origin, everyone):
+                    if node_id not in offline:
+                        receive(frame)
+            else:
+                for _, receive, _ in others_of.get(origin, everyone):
                     receive(frame)
             if frame.error:
                 continue
@@ -464,13 +473,13 @@ class Scheduler:
 
     def _latches_only(self, deliveries: list[Delivery]) -> bool:
         """Whether every drive that a delivery reaches would only count or latch it (``EposDrive.latches_only``)."""
-        checks = self._latch_checks
-        if checks is None:
+        if self._latch_checks is None:
             return not deliveries
-        node_ids = self._node_ids
+        others_of = self._timed_others_of
+        everyone = self._timed_everyone
         for frame, origin, offline in deliveries:
-            for node_id, latches_only in zip(node_ids, checks):
-                if node_id != origin and node_id not in offline and not latches_only(frame):
+            for node_id, _, latches_only in others_of.get(origin, everyone):
+                if node_id not in offline and not latches_only(frame):
                     return False
         return True
 

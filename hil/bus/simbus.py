@@ -1085,7 +1085,8 @@ class SimBus:
         bits, frame, sender = entry.bits, entry.frame, entry.sender
         eof_ns = start_ns + (bits - INTERMISSION_BITS) * bt
         end_ns = start_ns + bits * bt
-        delivery = Delivery(restamped(frame, _ceil_us(eof_ns)), sender, self._offline(eof_ns))
+        offline = self._offline(eof_ns) if self._bus_off else _NOBODY
+        delivery = Delivery(restamped(frame, _ceil_us(eof_ns)), sender, offline)
         self._in_flight.append((eof_ns, entry.ticket, delivery, bits, entry.stuff, entry.produced_ns))
         self._record(Transmission(start_ns, end_ns, frame, sender, "delivered"))
         self._bus_free_ns = end_ns
