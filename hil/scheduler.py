@@ -599,12 +599,12 @@ class Scheduler:
                 if last_part:
                     return 0
                 deliveries = medium.advance(start_us)
-                passive = self._latches_only(deliveries)
                 self._now_us = handed_us = start_us  # the tick, for what the monitor and the sink call
-                if deliveries:
+                if deliveries:  # judged before the drives take them (none: the part goes on)
+                    passive = self._latches_only(deliveries)
                     self._hand_out(deliveries)
-                if not passive:
-                    return 0
+                    if not passive:
+                        return 0
                 last_part = settle_mark is not None and self.settled(settle_mark)
             if last_part:
                 return 1

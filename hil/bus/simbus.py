@@ -796,7 +796,7 @@ class SimBus:
         self._next_ticket = ticket + 1
         counters = self._counters
         counters.enqueued += 1
-        if sender in self._offline(produced_ns):
+        if self._bus_off and sender in self._offline(produced_ns):
             counters.bus_off_discarded += 1
             return ticket
         ready_ns = produced_ns
@@ -1059,7 +1059,7 @@ class SimBus:
             if future and future[0][0] <= start:
                 self._promote(start)
             _, _, entry = heapq.heappop(ready)
-            if entry.sender in self._offline(start):
+            if self._bus_off and entry.sender in self._offline(start):
                 counters.bus_off_discarded += 1
                 self._on_way.remove(entry.ticket)
                 continue
