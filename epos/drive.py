@@ -217,6 +217,7 @@ def _is_float64_buffer(row: object) -> bool:
 # quiet ticks only with the I2t limit (the caller stops before that tick).
 _QUIET_STABLE_OBJECTS: Final = frozenset({(int(ODIndex.STATUSWORD), 0)})
 _SLOW_TICK_S = SLOW_TICK_US * 1e-6
+_MA_PER_A: Final = a_to_ma(1.0)  # the factor a_to_ma multiplies by (1000, an int: the same product)
 _LIMIT_BITS = NEGATIVE_LIMIT_BIT | POSITIVE_LIMIT_BIT
 _INT32_MASK = 0xFFFFFFFF
 _UINT32_OFF = 0xFFFFFFFF  # 0x6065 / 0x6067: this value switches the check off
@@ -465,7 +466,21 @@ class EposDrive:
 
     @staticmethod
     def _to_int16_ma(current_a: float) -> int:
-        ma = a_to_ma(current_a)
+        """``current_a`` in mA as ``a_to_ma`` rounds it (half away from zero), saturated to INT16.
+
+        A TxPDO samples 0x6078 at every SYNC: ``a_to_ma``'s arithmetic is repeated here for the values that
+        saturate nowhere near (two calls fewer); the rest (large, infinite, NaN) go through it, which raises
+        what it raises.
+        """
+        ma = current_a * _MA_PER_A
+        if -40000.0 < ma < 40000.0:
+            magnitude = abs(ma)
+            whole = math.floor(magnitude)
+            if magnitude - whole >= 0.5:  # exact, as in round_half_away
+                whole += 1
+            ma = -whole if ma < 0 else whole
+        else:
+            ma = a_to_ma(current_a)
         return -32768 if ma < -32768 else 32767 if ma > 32767 else ma  # max/min cost ten times as much
 
     def _validate_mode(self, _sub: int, value: int | bytes) -> None:
@@ -1045,8 +1060,10 @@ class EposDrive:
             return True
         if can_id == sync_id and not frame.rtr:
             return len(frame.data) > 1 or state is not _NMT_OPERATIONAL
-        if state is _NMT_OPERATIONAL and can_id in self.pdo.can_ids:
-            return self.pdo.latches_only(frame)
+        if state is _NMT_OPERATIONAL:
+            pdo = self.pdo
+            if can_id in pdo.can_ids:
+                return pdo.latches_only_operational(frame)  # latches_only(frame), the flags and the state checked
         return True
 
     def end_quiet_ticks(self, now_us: int, ticks: int, row: Sequence[float]) -> list[CanFrame]:
@@ -1255,8 +1272,26 @@ class EposDrive:
         the PDO service, once the fixed identifiers (``_control_ids``) are ruled out; every other frame (NMT, error
         control, SDO, extended, error and remote SYNC frames, any frame outside Operational) goes through
         ``_dispatch``.
+
+        A single frame due (a timed medium hands most over on their own) is taken in without the rest of the set-up
+        when it is on no identifier looked at (another node's PDO: counted) or, in NMT Operational, on a PDO
+        identifier (latched by the PDO service).
         """
         inbound = self._inbound  # changed in place only: `receive` may be its append (__init__)
+        if len(inbound) == 1:
+            frame = inbound[0]
+            if frame.timestamp_us <= now_us and not frame.extended and not frame.error:
+                can_id = frame.can_id
+                sync_id, wanted = self._wanted_ids()
+                if can_id not in wanted:
+                    inbound.clear()
+                    if self.nmt.state is not _NMT_STOPPED:  # as below: stopped, `_dispatch` does not count them
+                        self.frames_ignored += 1
+                    return
+                if can_id != sync_id and can_id not in self._control_ids and self.nmt.state is _NMT_OPERATIONAL:
+                    inbound.clear()
+                    self.pdo.receive_operational(frame)  # as below
+                    return
         # Usually every frame latched is due (a loop that stops at the first one that is not costs less than max()
         # over the stamps for the few frames of a tick).
         for frame in inbound:
