@@ -1275,7 +1275,7 @@ class EposDrive:
 
         A single frame due (a timed medium hands most over on their own) is taken in without the rest of the set-up
         when it is on no identifier looked at (another node's PDO: counted) or, in NMT Operational, on a PDO
-        identifier (latched by the PDO service).
+        identifier (latched by the PDO service) or a SYNC (the PDO service's TxPDOs).
         """
         inbound = self._inbound  # changed in place only: `receive` may be its append (__init__)
         if len(inbound) == 1:
@@ -1288,10 +1288,17 @@ class EposDrive:
                     if self.nmt.state is not _NMT_STOPPED:  # as below: stopped, `_dispatch` does not count them
                         self.frames_ignored += 1
                     return
-                if can_id != sync_id and can_id not in self._control_ids and self.nmt.state is _NMT_OPERATIONAL:
-                    inbound.clear()
-                    self.pdo.receive_operational(frame)  # as below
-                    return
+                if can_id not in self._control_ids and self.nmt.state is _NMT_OPERATIONAL:
+                    if can_id != sync_id:
+                        inbound.clear()
+                        self.pdo.receive_operational(frame)  # as below
+                        return
+                    if not frame.rtr and len(frame.data) <= 1:  # a SYNC alone, the host cycle's: as below
+                        inbound.clear()
+                        frames = self.pdo.on_sync(now_us)
+                        if frames:
+                            out += frames
+                        return
         # Usually every frame latched is due (a loop that stops at the first one that is not costs less than max()
         # over the stamps for the few frames of a tick).
         for frame in inbound:

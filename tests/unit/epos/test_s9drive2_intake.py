@@ -3,7 +3,7 @@
 A timed medium hands most frames over one at a time (another node's TxPDO, say), which the intake counts as ignored
 without its set-up. Checked here, for every frame of the intake test's catalogue alone, due now or stamped a tick
 later, in each NMT state: what the general path (every due frame through ``_dispatch``) gives, and that the short cut
-is taken for another node's PDO and for an own RxPDO in Operational (it skips ``_dispatch``). And ``EposDrive.latches_only``, which hands a PDO frame in
+is taken for another node's PDO, for an own RxPDO and for a SYNC in Operational (it skips ``_dispatch``). And ``EposDrive.latches_only``, which hands a PDO frame in
 Operational to ``PdoService.latches_only_operational``: what ``PdoService.latches_only`` says, for the same frames.
 """
 
@@ -52,6 +52,10 @@ def test_a_pdo_alone_is_counted_or_latched_without_dispatch(monkeypatch: pytest.
     drive.receive(CanFrame(0x201, bytes([0x0F, 0x00, 0x2C, 0x01]), timestamp_us=t))  # own RxPDO 1: latched
     drive._take_inbound(t, [])
     assert drive.frames_ignored == ignored + 1 and not drive._inbound and list(drive.pdo._sync_rx) == [1]
+    drive.receive(CanFrame(0x080, b"", timestamp_us=t))  # a SYNC alone: the latched RxPDO applied, TxPDOs sampled
+    made: list[CanFrame] = []
+    drive._take_inbound(t, made)
+    assert not drive._inbound and not drive.pdo._sync_rx and made and all(f.timestamp_us == t for f in made)
 
 
 @pytest.mark.parametrize("state", [NmtState.OPERATIONAL, NmtState.PRE_OPERATIONAL, NmtState.STOPPED])
