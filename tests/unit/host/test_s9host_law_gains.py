@@ -25,12 +25,10 @@ def _laws():  # type: ignore[no-untyped-def]
     return [cl.ComputedTorqueIntegral(COUPLED, cl.SEED003_EQ98), cl.ImpedanceControl(COUPLED, cl.SEED003_IMPEDANCE)]
 
 
-@pytest.mark.parametrize("which", [0, 1])
-@pytest.mark.parametrize("name", ["kp", "kv", "ki"])
+# Each law's gains: the computed torque's kp, kv, ki (0), the impedance control's kp, kv (1; it has no ki).
+@pytest.mark.parametrize(("which", "name"), [(0, "kp"), (0, "kv"), (0, "ki"), (1, "kp"), (1, "kv")])
 def test_gains_assigned_between_updates_are_used_by_the_next(which: int, name: str) -> None:
     law = _laws()[which]
-    if not hasattr(type(law), name):
-        pytest.skip(f"{type(law).__name__} has no {name}")
     assert law.fast
     for _ in range(2):
         law.update(0.0, Q, QD, REFERENCE)
