@@ -946,15 +946,7 @@ class EposDrive:
             return 0
         if not self.pdo.idle_through(self.nmt.state is _NMT_OPERATIONAL, _QUIET_STABLE_OBJECTS):
             return 0
-        # The current loop's demand in a power state, before the limit, and whether current mode sets it (as
-        # `_drive_step` finds them).
-        current_mode = self._mode_value == _CURRENT_MODE and state is _ST_OPERATION_ENABLED
-        if current_mode:
-            demand_a = self._current_set_value_a
-        elif state is _ST_MEASURE_INIT:
-            demand_a = 0.0
-        else:
-            demand_a = self.regulator_demand_a
+        demand_a, current_mode = self._current_demand(state)
         motor = self.motor
         i2t = self.i2t
         controller = self.current_controller
@@ -1465,6 +1457,14 @@ class EposDrive:
             self._tick_raw = raw
         self._tick_revision = revision
 
+    def _current_demand(self, state: State402) -> tuple[float, bool]:
+        """The current loop's demand in a power state, before the limit, and whether current mode sets it."""
+        if self._mode_value == _CURRENT_MODE and state is _ST_OPERATION_ENABLED:
+            return self._current_set_value_a, True
+        if state is _ST_MEASURE_INIT:
+            return 0.0, False
+        return self.regulator_demand_a, False
+
     def _drive_step(self, now_us: int) -> None:
         """CiA 402 state machine and the 10 kHz current loop for one tick.
 
@@ -1506,7 +1506,7 @@ class EposDrive:
         self.current_sample_a = measured = motor.current_a
         self.current_averager.update(measured)
         if state in _POWER_STATES:
-            # The demand before the limit (begin_quiet_ticks finds it so too).
+            # `_current_demand`, written out (this runs every tick).
             current_mode = mode == _CURRENT_MODE and state is _ST_OPERATION_ENABLED
             if current_mode:
                 demand_a = self._current_set_value_a
