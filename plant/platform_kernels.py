@@ -54,6 +54,7 @@ __all__ = [
     "PLANT_KERNELS_SHA256",
     "REHAB_J_X_SINGULAR",
     "REHAB_TASK_SINGULAR_J",
+    "add_rows3",
     "lapack_solve3",
     "numpy_matmul3",
     "numpy_matvec3",
@@ -303,6 +304,19 @@ def rehab_gravity(prm: tuple[float, ...], t1: float, t2: float, x: float) -> tup
 
 
 @kernel
+def add_rows3(m: Rows, r: Rows) -> Rows:
+    """``m + r`` of two 3 x 3 matrices given as rows, entry by entry (as numpy's sum): a model's ``M`` with the
+    rotors' inertia added (:func:`rehab_task_law`; the task-space laws' float path, ``hil.host.control_laws``)."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = r
+    return (
+        (m00 + r00, m01 + r01, m02 + r02),
+        (m10 + r10, m11 + r11, m12 + r12),
+        (m20 + r20, m21 + r21, m22 + r22),
+    )
+
+
+@kernel
 def task_space_effort(
     mass: Rows, bias: Three, jac: Rows, x: Three, a: Three, t1d: float, t2d: float, xd: float, rp: Three, rv: Three,
     ra: Three, kp: Three, kv: Three, ki: Three, s: Three, with_integral: bool,
@@ -360,13 +374,7 @@ def rehab_task_law(
     status, m, _, _, bias, jac, pose, a = rehab_task_terms(prm, t1, t2, x, t1d, t2d, xd)
     if status != OK:
         return status, 0.0, _Z3, _Z3, _Z3, _Z3, _Z3
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = reflected
-    mass = (
-        (m00 + r00, m01 + r01, m02 + r02),
-        (m10 + r10, m11 + r11, m12 + r12),
-        (m20 + r20, m21 + r21, m22 + r22),
-    )
+    mass = add_rows3(m, reflected)
     singular, det, tau, xdot, error, force = task_space_effort(
         mass, bias, jac, pose, a, t1d, t2d, xd, rp, rv, ra, kp, kv, ki, s, with_integral
     )

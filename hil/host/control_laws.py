@@ -497,13 +497,7 @@ class _TaskTermsFloats:
         mass, bias, jac, pose, jd_qd = one_pass(q, qd)
         reflected = self._reflected
         if reflected is not None:  # M + J_r, every entry (as numpy's sum)
-            (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = mass
-            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = reflected
-            mass = (
-                (m00 + r00, m01 + r01, m02 + r02),
-                (m10 + r10, m11 + r11, m12 + r12),
-                (m20 + r20, m21 + r21, m22 + r22),
-            )
+            mass = _add_rows3(mass, reflected)
         return mass, bias, jac, pose, jd_qd
 
     def jd_qd(self, q: Array, qd: Array, qd_floats: Sequence[float]) -> list[float]:
@@ -518,6 +512,7 @@ _ZERO3 = (0.0, 0.0, 0.0)
 # The float path's arithmetic on terms of any model (lists or tuples): the kernel's Python function, whose compiled
 # form rehab_task_law runs (the same bits).
 _task_space_effort = getattr(platform_kernels.task_space_effort, "py_func", platform_kernels.task_space_effort)
+_add_rows3 = getattr(platform_kernels.add_rows3, "py_func", platform_kernels.add_rows3)
 
 
 def _floats(values: Any) -> list[float]:
