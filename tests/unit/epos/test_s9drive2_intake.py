@@ -16,7 +16,7 @@ from epos.cia301.nmt import NmtState
 from epos.frames import CanFrame
 
 from .test_frame_path import TICK_US
-from .test_s9drive_intake import _CATALOGUE, _build, _general_take, _observed
+from .test_s9drive_intake import _CATALOGUE, _build, _observed, _take_alike
 
 
 @pytest.mark.parametrize("state", [NmtState.OPERATIONAL, NmtState.PRE_OPERATIONAL, NmtState.STOPPED])
@@ -29,12 +29,7 @@ def test_one_frame_alone_gives_what_dispatching_it_gives(frame: CanFrame, later:
         drive.nmt.state = state
         stamp = t + (TICK_US if later else 0)
         drive.receive(CanFrame(frame.can_id, frame.data, frame.rtr, frame.extended, frame.dlc, stamp, frame.error))
-    fast_out: list[CanFrame] = []
-    general_out: list[CanFrame] = []
-    fast._take_inbound(t, fast_out)
-    _general_take(general, t, general_out)
-    assert _observed(fast, fast_out) == _observed(general, general_out)
-    assert fast.advance(t) == general.advance(t)
+    _take_alike(fast, general, t)
     assert _observed(fast, []) == _observed(general, [])
 
 

@@ -57,6 +57,18 @@ def _general_take(drive: EposDrive, now_us: int, out: list[CanFrame]) -> None:
         drive._dispatch(frame, drive._wanted_ids()[0], now_us, out)
 
 
+def _take_alike(fast: EposDrive, general: EposDrive, t: int) -> None:
+    """The intake at ``t`` by ``_take_inbound`` on ``fast`` and by ``_general_take`` on ``general``: the same frames
+    made and the same drive state; then the rest of the tick (the SDO answers, NMT commands, the state machine, PDO
+    work), alike on both."""
+    fast_out: list[CanFrame] = []
+    general_out: list[CanFrame] = []
+    fast._take_inbound(t, fast_out)
+    _general_take(general, t, general_out)
+    assert _observed(fast, fast_out) == _observed(general, general_out)
+    assert fast.advance(t) == general.advance(t)
+
+
 def _observed(drive: EposDrive, out: list[CanFrame]) -> tuple[Any, ...]:
     pdo = drive.pdo
     return (
@@ -103,13 +115,7 @@ def test_intake_gives_what_dispatching_every_frame_gives(seed: int) -> None:
             copy = CanFrame(frame.can_id, frame.data, frame.rtr, frame.extended, frame.dlc, stamp, frame.error)
             fast.receive(copy)
             general.receive(copy)
-        fast_out: list[CanFrame] = []
-        general_out: list[CanFrame] = []
-        fast._take_inbound(t, fast_out)
-        _general_take(general, t, general_out)
-        assert _observed(fast, fast_out) == _observed(general, general_out)
-        # Then the rest of the tick (the SDO answers, NMT commands, the state machine, PDO work), alike on both.
-        assert fast.advance(t) == general.advance(t)
+        _take_alike(fast, general, t)
         t += TICK_US
         for drive in (fast, general):
             for frame in drive._inbound:
