@@ -242,6 +242,12 @@ class Seed003ImpedanceMotion:
         )
 
 
+#: exp, cos and sin of the C library (``math``'s) applied element by element, for the array methods of
+#: :class:`Eq74Trajectory`: numpy's own ufuncs may be other implementations (SIMD ones, on a CPU with AVX-512) whose
+#: results differ in the last bit, and the host's cycle computes one instant with ``math``.
+_exp, _cos, _sin = (np.vectorize(fn, otypes=[float]) for fn in (math.exp, math.cos, math.sin))
+
+
 # -- seed 000 -----------------------------------------------------------------------------------------------
 
 
@@ -309,8 +315,9 @@ class Eq74Trajectory:
 
         The host's cycle asks for one instant a millisecond; numpy's calls on 0-d arrays (some thirty of them, and
         three ``stack``) cost several times the arithmetic. The operations are those of the three methods, in the
-        same order, on the same IEEE doubles (``math``'s exp, cos and sin are the C library's, which numpy's 0-d
-        loops call): the same bits, which ``tests/unit/host/test_trajectories.py`` holds.
+        same order, on the same IEEE doubles and with the same exp, cos and sin (``math``'s, the C library's, which the
+        array methods apply element by element: see :data:`_exp`): the same bits, which
+        ``tests/unit/host/test_trajectories.py`` holds.
         """
         a = self.a_1_s
         decay = math.exp(-a * t)
@@ -338,7 +345,7 @@ class Eq74Trajectory:
 
     def _ramp(self, t: Array) -> tuple[Array, Array, Array]:
         a = self.a_1_s
-        decay = np.exp(-a * t)
+        decay = _exp(-a * t)
         if self.start == "seed":
             return 1.0 - decay, a * decay, -(a**2) * decay
         u = a * t
@@ -350,9 +357,9 @@ class Eq74Trajectory:
         s, _, _ = self._ramp(t)
         return np.stack(
             [
-                self.ax_m * np.cos(self.wx_rad_s * t) * s,
-                self.ay_m * np.sin(self.wy_rad_s * t) * s,
-                self.cz_m + self.az_m * np.sin(self.wz_rad_s * t) * s,
+                self.ax_m * _cos(self.wx_rad_s * t) * s,
+                self.ay_m * _sin(self.wy_rad_s * t) * s,
+                self.cz_m + self.az_m * _sin(self.wz_rad_s * t) * s,
             ],
             axis=-1,
         )
@@ -361,9 +368,9 @@ class Eq74Trajectory:
         """Exact ``d p_d / dt`` (m/s) of eq. 74."""
         t = np.asarray(t_s, dtype=float)
         s, ds, _ = self._ramp(t)
-        cx, sx = np.cos(self.wx_rad_s * t), np.sin(self.wx_rad_s * t)
-        cy, sy = np.cos(self.wy_rad_s * t), np.sin(self.wy_rad_s * t)
-        cz, sz = np.cos(self.wz_rad_s * t), np.sin(self.wz_rad_s * t)
+        cx, sx = _cos(self.wx_rad_s * t), _sin(self.wx_rad_s * t)
+        cy, sy = _cos(self.wy_rad_s * t), _sin(self.wy_rad_s * t)
+        cz, sz = _cos(self.wz_rad_s * t), _sin(self.wz_rad_s * t)
         return np.stack(
             [
                 self.ax_m * (-self.wx_rad_s * sx * s + cx * ds),
@@ -378,9 +385,9 @@ class Eq74Trajectory:
         t = np.asarray(t_s, dtype=float)
         s, ds, dds = self._ramp(t)
         wx, wy, wz = self.wx_rad_s, self.wy_rad_s, self.wz_rad_s
-        cx, sx = np.cos(wx * t), np.sin(wx * t)
-        cy, sy = np.cos(wy * t), np.sin(wy * t)
-        cz, sz = np.cos(wz * t), np.sin(wz * t)
+        cx, sx = _cos(wx * t), _sin(wx * t)
+        cy, sy = _cos(wy * t), _sin(wy * t)
+        cz, sz = _cos(wz * t), _sin(wz * t)
         return np.stack(
             [
                 self.ax_m * (-wx * wx * cx * s - 2.0 * wx * sx * ds + cx * dds),
@@ -396,9 +403,9 @@ class Eq74Trajectory:
         s, _, _ = self._ramp(t)
         return np.stack(
             [
-                -self.ax_m * self.wx_rad_s * np.sin(self.wx_rad_s * t) * s,
-                self.ay_m * self.wy_rad_s * np.cos(self.wy_rad_s * t) * s,
-                self.az_m * self.wz_rad_s * np.cos(self.wz_rad_s * t) * s,
+                -self.ax_m * self.wx_rad_s * _sin(self.wx_rad_s * t) * s,
+                self.ay_m * self.wy_rad_s * _cos(self.wy_rad_s * t) * s,
+                self.az_m * self.wz_rad_s * _cos(self.wz_rad_s * t) * s,
             ],
             axis=-1,
         )
@@ -409,9 +416,9 @@ class Eq74Trajectory:
         s, _, _ = self._ramp(t)
         return np.stack(
             [
-                -self.ax_m * self.wx_rad_s**2 * np.cos(self.wx_rad_s * t) * s,
-                -self.ay_m * self.wy_rad_s**2 * np.sin(self.wy_rad_s * t) * s,
-                -self.az_m * self.wz_rad_s**2 * np.sin(self.wz_rad_s * t) * s,
+                -self.ax_m * self.wx_rad_s**2 * _cos(self.wx_rad_s * t) * s,
+                -self.ay_m * self.wy_rad_s**2 * _sin(self.wy_rad_s * t) * s,
+                -self.az_m * self.wz_rad_s**2 * _sin(self.wz_rad_s * t) * s,
             ],
             axis=-1,
         )
