@@ -372,6 +372,10 @@ class EposDrive:
         # that row again if it is a float64 buffer (filled and read with struct calls), else None.
         self._quiet_key: tuple[object, ...] | None = None
         self._quiet_buffer: object = None
+        # A stretch granted past a whole millisecond (begin_quiet_ticks' through_ms): that millisecond, until its 1 kHz
+        # tasks run (quiet_whole_ms); and the last whole millisecond whose tasks ran so, which the tick must not repeat.
+        self._quiet_pass_us: int | None = None
+        self._slow_done_us: int | None = None
         self._port_tick_us: int | None = None  # a tick paused at the mechanical port (advance_to_port)
         # Digital inputs and the free shaft's end stops (DriveConfig.switches).
         layout = self.config.switches
@@ -836,7 +840,9 @@ class EposDrive:
 
     # -- quiet ticks, run elsewhere -------------------------------------------------------------
 
-    def begin_quiet_ticks(self, now_us: int, max_ticks: int, row: MutableSequence[float]) -> int:
+    def begin_quiet_ticks(
+        self, now_us: int, max_ticks: int, row: MutableSequence[float], through_ms: bool = False
+    ) -> int:
         """How many ticks from ``now_us`` on are quiet for this drive, and its current loop's data in ``row``.
 
         A quiet tick is one in which what arrives leaves nothing to do but send what it made at once (a
@@ -858,6 +864,11 @@ class EposDrive:
             The next tick's time (``next_deadline_us()``).
         max_ticks : int
             The most ticks the caller will run.
+        through_ms : bool, default False
+            The caller can run the 1 kHz tasks of a whole millisecond inside the stretch (:meth:`quiet_whole_ms`,
+            after the loop has run that tick and before the next): the stretch may then go past the next whole
+            millisecond, up to the one after it (included), when those tasks change nothing the rest of the
+            stretch reads (:meth:`_passes_whole_ms`: current mode running, or the power stage off).
         row : mutable sequence of float
             Its length selects the layout: :data:`QUIET_FIELDS` (:data:`QUIET_LAYOUT`) for an external shaft,
             :data:`FREE_QUIET_FIELDS` (:data:`FREE_QUIET_LAYOUT`) for the drive's own free shaft; a drive whose
@@ -877,7 +888,8 @@ class EposDrive:
         -------
         int
             0 if the tick at ``now_us`` is not quiet, else the number of quiet ticks, at most ``max_ticks`` and
-            never past the next whole millisecond (which may be the last of them).
+            never past the next whole millisecond (which may be the last of them), or with ``through_ms`` the one
+            after it.
         """
         free = len(row) == FREE_QUIET_FIELDS
         # The cheap checks first (not the drive's next tick, the other kind of shaft, a tick paused at the port).
@@ -923,8 +935,13 @@ class EposDrive:
         if heartbeat.restart_pending or guarding.rtr_pending:
             return 0
         # The horizon: up to the next whole millisecond, that tick included (its 1 kHz tasks run after its current
-        # loop, in end_quiet_ticks), and before every service's next deadline.
-        horizon_us = now_us + TICK_US + -now_us % SLOW_TICK_US  # now_us is a tick's time, a multiple of TICK_US
+        # loop, in end_quiet_ticks), or past it up to the following one if the caller runs its tasks in between
+        # (through_ms), and before every service's next deadline.
+        first_ms_us = now_us + -now_us % SLOW_TICK_US  # now_us is a tick's time, a multiple of TICK_US
+        horizon_us = first_ms_us + TICK_US
+        demand_a, current_mode = self._current_demand(state)
+        if through_ms and max_ticks * TICK_US > horizon_us - now_us and self._passes_whole_ms(powered, current_mode):
+            horizon_us += SLOW_TICK_US
         deadline_us = heartbeat.next_us
         if deadline_us is not None and deadline_us < horizon_us:
             horizon_us = deadline_us
@@ -946,7 +963,8 @@ class EposDrive:
             return 0
         if not self.pdo.idle_through(self.nmt.state is _NMT_OPERATIONAL, _QUIET_STABLE_OBJECTS):
             return 0
-        demand_a, current_mode = self._current_demand(state)
+        # The whole millisecond this stretch passes (its 1 kHz tasks for quiet_whole_ms), if it does.
+        self._quiet_pass_us = first_ms_us if first_ms_us < now_us + (ticks - 1) * TICK_US else None
         motor = self.motor
         i2t = self.i2t
         controller = self.current_controller
@@ -1076,6 +1094,10 @@ class EposDrive:
 
         Frames received during the stretch (a caller that hands over, between the ticks, only frames
         :meth:`latches_only` accepts) are taken in here if stamped by the last tick, before its 1 kHz tasks.
+
+        A stretch granted past a whole millisecond (``through_ms``) must have had that millisecond's 1 kHz tasks run
+        (:meth:`quiet_whole_ms`) if it ran past it; else this raises ``RuntimeError``. If it ended at that tick, its
+        tasks are not run again here (the rest of the tick is).
         """
         if ticks <= 0:
             return []
@@ -1088,6 +1110,14 @@ class EposDrive:
             angle_rad, sample_a, demand_a, limit_a, torque_nm, current_mode, powered,
         ) = columns  # fmt: skip
         last_us = now_us + (ticks - 1) * TICK_US
+        passed_us = self._quiet_pass_us
+        if passed_us is not None:
+            self._quiet_pass_us = None
+            if passed_us < last_us:
+                raise RuntimeError(
+                    f"node {self.node_id}: a quiet stretch ran past t = {passed_us} us without that millisecond's "
+                    "1 kHz tasks (quiet_whole_ms)"
+                )
         self.state_machine.take_time(last_us)
         self.pdo.take_time(last_us, self.nmt.state is _NMT_OPERATIONAL)
         motor = self.motor
@@ -1394,12 +1424,8 @@ class EposDrive:
 
     def _tick_from_port(self, now_us: int, out: list[CanFrame]) -> None:
         """Steps 7-8 of the tick at ``now_us``: the 1 kHz tasks on the shaft after the tick, then the outputs."""
-        if now_us % SLOW_TICK_US == 0:
-            count = self.encoder.count(self.motor.angle_rad)
-            self.velocity_meter.update(count)
-            self._check_supply()
-            self._slow_step(count)
-            self._previous_count = count
+        if now_us % SLOW_TICK_US == 0 and self._slow_done_us != now_us:
+            self._one_khz(self.motor.angle_rad)
 
         nmt_state = self.nmt.state
         frames = self.pdo.advance(now_us, nmt_state is _NMT_OPERATIONAL)
@@ -1424,6 +1450,56 @@ class EposDrive:
             out += heartbeat.advance(now_us, nmt_state)
         if answers:
             out += answers
+
+    def _one_khz(self, angle_rad: float) -> None:
+        """The 1 kHz tasks of a tick at a whole millisecond, on the shaft at ``angle_rad`` after its current loop."""
+        count = self.encoder.count(angle_rad)
+        self.velocity_meter.update(count)
+        self._check_supply()
+        self._slow_step(count)
+        self._previous_count = count
+
+    def quiet_whole_ms(self, t_us: int, angle_rad: float) -> None:
+        """The 1 kHz tasks of the whole millisecond ``t_us`` inside a stretch of quiet ticks that goes past it.
+
+        For a caller that asked :meth:`begin_quiet_ticks` for such a stretch (``through_ms``) and was given one: it
+        calls this once its compiled loop has run the tick at ``t_us`` and before it runs the next, with the shaft's
+        angle after that tick (the row's ``angle_rad`` column then). begin_quiet_ticks grants such a stretch only when
+        those tasks change nothing the current loop, the PDOs or the services read in the rest of it (current mode
+        running, or the power stage off; no digital inputs; the supply inside its window), so running them here, on
+        the state of the stretch's start, is running them at their tick. :meth:`end_quiet_ticks` then does not run
+        them again.
+
+        Raises
+        ------
+        RuntimeError
+            If ``t_us`` is not the whole millisecond the stretch was granted to pass.
+        """
+        if t_us != self._quiet_pass_us:
+            raise RuntimeError(
+                f"node {self.node_id}: no quiet stretch was granted past the whole millisecond t = {t_us} us"
+            )
+        self._quiet_pass_us = None
+        self._one_khz(angle_rad)
+        self._slow_done_us = t_us
+
+    def _passes_whole_ms(self, powered: bool, current_mode: bool) -> bool:
+        """Whether a quiet stretch may run past a whole millisecond, with its 1 kHz tasks run in between on the state of
+        the stretch's start (:meth:`quiet_whole_ms`): they then change nothing that the current loop, the statusword
+        or the services read later in the stretch.
+
+        Powered, only in current mode already running (the regulators are idle; a mode starting would reset
+        latches the statusword shows); the power stage off, the regulators' demand is not used. No digital
+        inputs (they are read from the shaft and may switch), and the supply check would report nothing new.
+        """
+        if powered and not (current_mode and self._running_mode is _MODE_CURRENT):
+            return False
+        if self._inputs is not None or self._limit_switch_latched:
+            return False
+        voltage = self.power_stage.supply_voltage_v
+        config = self.config
+        code = _UNDER_VOLTAGE if voltage < config.undervoltage_v else _OVER_VOLTAGE if voltage > config.overvoltage_v else None
+        return code == self._supply_error
 
     def _nmt_command(self, command: NmtCommand, now_us: int, out: list[CanFrame]) -> None:
         if command in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):

@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING, Any, Final, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from epos.drive import TICK_US
+from epos.drive import QUIET_LAYOUT, SLOW_TICK_US, TICK_US
 from epos.frames import NMT_COB_ID, NMT_ERROR_CONTROL_BASE, SDO_RX_BASE, CanFrame
 from epos.motor.dc_motor import MotorParameters
 from plant.base import Plant, PlantError, SingularityError
@@ -104,6 +104,8 @@ _TICK_S: Final = TICK_US * 1e-6
 # its bytes, and where its motor torques start.
 _RECORD_COLUMNS: Final = 12
 _RECORD_ROW_BYTES: Final = _RECORD_COLUMNS * 8
+#: The column of a drive's quiet row that holds the shaft angle after the last tick run (epos.drive.QUIET_LAYOUT).
+_ANGLE_COLUMN: Final = QUIET_LAYOUT.index("angle_rad")
 _TORQUE_COLUMNS_AT: Final = 6 * 8
 _SYNC_COB_ID_DEFAULT: Final = 0x080
 
@@ -851,6 +853,8 @@ class CoSimulation:
         # and its row of the plan's drive array (a memoryview, kept: a drive writes its constants into a row only when
         # the row object changes); and the plan they belong to.
         self._quiet_drives: tuple[tuple[Callable[..., Any], Callable[..., Any], int, memoryview], ...] = ()
+        # and each drive's quiet_whole_ms, for a stretch that passes a whole millisecond
+        self._quiet_passes: tuple[Callable[[int, float], None], ...] = ()
         self._quiet_drives_plan: tuple[Any, ...] | None = None
         # Built (and compiled, or loaded from numba's cache) now, not at the first quiet tick: a real-time run
         # must not stall there.
@@ -1074,7 +1078,7 @@ class CoSimulation:
         drives = self._quiet_drives
         ticks = max_ticks
         for begin, _, _, row in drives:
-            ticks = begin(now_us, ticks, row)
+            ticks = begin(now_us, ticks, row, True)  # through_ms: the 1 kHz tasks of a whole ms passed run in between
             if ticks <= 0:
                 return 0
         pack_state, rec, rec_bytes, _ = self._quiet_buffers
@@ -1086,7 +1090,10 @@ class CoSimulation:
                 self._take_state()
             pack_state(state, 0, *self._x, *self._theta, *self._omega, *self._alpha)  # n == 3: 15 floats
         error: BaseException | None = None
-        if segment is None:
+        to_ms = -now_us % SLOW_TICK_US // TICK_US + 1  # the ticks up to the next whole millisecond, that one included
+        if to_ms < ticks:  # the stretch passes it: its 1 kHz tasks run between two parts (quiet_whole_ms)
+            ran, error = self._run_quiet_parts(now_us, ticks, segment, to_ms)
+        elif segment is None:
             ran = int(loop(prm, cpl, maps, state, drv, scratch, rec, ticks, self._clamped, self._step_s, _TICK_S))
         else:
             ran, error = self._run_quiet_parts(now_us, ticks, segment)
@@ -1115,6 +1122,7 @@ class CoSimulation:
             (drive.begin_quiet_ticks, drive.end_quiet_ticks, drive.node_id, row)  # type: ignore[attr-defined]
             for drive, row in zip(self.drives, rows)
         )
+        self._quiet_passes = tuple(drive.quiet_whole_ms for drive in self.drives)  # type: ignore[attr-defined]
         self._quiet_drives_plan = plan
 
     def _take_state(self) -> None:
@@ -1136,23 +1144,35 @@ class CoSimulation:
         self._held = None
 
     def _run_quiet_parts(
-        self, now_us: int, ticks: int, segment: Callable[[int, int], int]
+        self, now_us: int, ticks: int, segment: Callable[[int, int], int] | None, to_ms: int | None = None
     ) -> tuple[int, BaseException | None]:
-        """The compiled loop of :meth:`run_quiet_ticks` in the parts ``segment`` allows: the ticks run, and the
-        exception ``segment`` raised. Each part writes its record rows after the previous part's (a view of the
-        record buffer from there on), so that the stretch is recorded once, at its end."""
+        """The compiled loop of :meth:`run_quiet_ticks` in the parts ``segment`` allows (all ``ticks`` at once without
+        it), and split after the first ``to_ms`` ticks if given (the stretch passes the whole millisecond there): the
+        ticks run, and the exception ``segment`` or a drive raised. Each part writes its record rows after the previous
+        part's (a view of the record buffer from there on), so that the stretch is recorded once, at its end.
+
+        After the tick at the whole millisecond each drive's 1 kHz tasks run (``EposDrive.quiet_whole_ms``, with the
+        shaft angle the loop left in its row), as a tick run the ordinary way runs them after its current loop and
+        before the next tick (and before ``segment`` hands out the next tick's deliveries)."""
         loop, prm, cpl, maps, state, drv, scratch = self._quiet_plan
         records_from = self._quiet_records_from
         clamped, step_s = self._clamped, self._step_s
         ran = 0
         try:
-            part = segment(now_us, ticks)
+            part = ticks if segment is None else segment(now_us, ticks)
             while part > 0:
+                if to_ms is not None and ran < to_ms < ran + part:
+                    part = to_ms - ran  # this part ends with the whole millisecond's tick
                 got = int(loop(prm, cpl, maps, state, drv, scratch, records_from[ran], part, clamped, step_s, _TICK_S))
                 ran += got
                 if got < part or ran >= ticks:
                     break
-                part = segment(now_us + ran * TICK_US, ticks - ran)
+                if ran == to_ms:
+                    ms_us = now_us + (ran - 1) * TICK_US
+                    for quiet_whole_ms, (_, _, _, row) in zip(self._quiet_passes, self._quiet_drives):
+                        quiet_whole_ms(ms_us, row[_ANGLE_COLUMN])
+                    to_ms = None
+                part = ticks - ran if segment is None else segment(now_us + ran * TICK_US, ticks - ran)
         except BaseException as exc:  # the ticks that ran are taken back all the same
             return ran, exc
         return ran, None
@@ -1206,12 +1226,12 @@ class CoSimulation:
         maps = np.array([[1.0 if m[0] else 0.0, m[1], m[2]] for m in self.coupling._float_maps])
         drv = np.zeros((3, QUIET_FIELDS))
         # For run_quiet_ticks: the plant's state in (x, theta, omega, alpha: 15 floats) in one call; the record rows
-        # (a stretch ends at the next whole millisecond at the latest: 10 ticks at most), their bytes, and the motor
+        # (a stretch ends at the whole millisecond after the next at the latest: 20 ticks at most), their bytes, and the motor
         # torques of one of them (columns 6-8); for _run_quiet_parts, a view of the rows from each row on (where a
         # part writes after the previous parts' rows); for _record_quiet_rows, the bytes of the first k rows.
         if cosim_kernels.RECORD_WIDTH != _RECORD_COLUMNS:
             raise RuntimeError(f"the quiet loops record {cosim_kernels.RECORD_WIDTH} columns, not {_RECORD_COLUMNS}")
-        rec = np.zeros((1000 // TICK_US, _RECORD_COLUMNS))
+        rec = np.zeros((2 * SLOW_TICK_US // TICK_US, _RECORD_COLUMNS))
         self._quiet_buffers = (
             struct.Struct("=15d").pack_into, rec, memoryview(rec).cast("B"), struct.Struct("=3d").unpack_from,
         )  # fmt: skip
