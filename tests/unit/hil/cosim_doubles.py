@@ -139,12 +139,17 @@ def digest_without_jit(module: str) -> str:
 
 def count_quiet_ticks(group: object) -> list[int]:
     """Wrap ``group.run_quiet_ticks`` (a co-simulation or a free-shaft group) to count the ticks its stretches ran;
-    the count is the returned list's only item, updated as the group runs."""
+    the count is the returned list's only item, updated as the group runs. A stretch that raises counts the ticks
+    that ran before the exception (the group's ``now_us`` has moved on by them)."""
     counted = [0]
     inner = group.run_quiet_ticks  # type: ignore[attr-defined]
 
     def counting(now_us: int, max_ticks: int, *segment: object) -> int:  # a co-simulation's may take a segment
-        ran = inner(now_us, max_ticks, *segment)
+        try:
+            ran = inner(now_us, max_ticks, *segment)
+        except BaseException:
+            counted[0] += max(0, group.now_us - now_us) // 100  # type: ignore[attr-defined]
+            raise
         counted[0] += ran
         return int(ran)
 

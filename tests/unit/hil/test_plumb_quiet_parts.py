@@ -50,11 +50,13 @@ def test_a_part_runs_up_to_the_tick_of_the_next_delivery_with_the_same_bits() ->
     plain, none, plain_seen = _run(False)
     quiet, parts, seen = _run(True)
     assert not none
-    # The stretches end at the whole milliseconds (the 1 kHz tasks), and at 4000 us (run_until's target); an error
-    # frame is handed out at the first tick after its flag (1550 us: at 1600; 2730 and 2760: the second waits for
-    # the bus, both at 2800), and a part starts at that tick: [1000] (a whole millisecond itself), [1100, 1500] and
-    # [1600, 2000], [2100, 2700] and [2800, 3000], [3100, 3900].
-    assert parts == [1, 5, 5, 7, 3, 9]
+    # A stretch runs past one whole millisecond (its 1 kHz tasks between two parts of the loop) up to the next one,
+    # and ends at 4000 us (run_until's target); an error frame is handed out at the first tick after its flag
+    # (1550 us: at 1600; 2730 and 2760: the second waits for the bus, both at 2800), and a part starts at that
+    # tick. Stretch [1000, 2000]: the segment gives 6 ticks from 1000 (to 1500), of which the part runs the whole
+    # millisecond's tick only, then 5 from 1100 and 5 from 1600; stretch [2100, 3900]: 7 from 2100, 12 from 2800
+    # (the part runs to 3000), 9 from 3100.
+    assert parts == [6, 5, 5, 7, 12, 9]
     assert seen == plain_seen and [t for t, error in seen if error] == [1600, 2800, 2800]
     for name in ("t_us", "q", "qd", "motor_torque_nm", "joint_torque"):
         np.testing.assert_array_equal(getattr(quiet.history(), name), getattr(plain.history(), name), err_msg=name)

@@ -292,9 +292,9 @@ def test_a_waiting_caller_sees_the_bus_settle_at_the_same_tick(quiet: bool) -> N
     # handed out at the first tick after it; settled() turns true after that tick, both ways.
     assert scheduler.now_us == reference.now_us and 2100 < scheduler.now_us < 2600
     if quiet:
-        # Every tick compiled, in stretches that end only at the whole milliseconds and where the bus settles:
-        # [1000] (a whole millisecond itself), [1100, 2000], [2100, the tick that settles it].
-        assert counted[0] == (scheduler.now_us - 1000) // 100 and calls == 3
+        # Every tick compiled, in stretches that run past one whole millisecond to the next and end where the bus
+        # settles: [1000, 2000] (past 1000 us itself), [2100, the tick that settles it].
+        assert counted[0] == (scheduler.now_us - 1000) // 100 and calls == 2
     assert cosim.drives[0].frames_ignored == reference_cosim.drives[0].frames_ignored >= 10
 
 
