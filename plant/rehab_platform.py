@@ -1084,6 +1084,23 @@ class RehabPlatform(Plant):
             return None
         return tau, xdot, error, force, pose
 
+    def task_law_on_floats(
+        self, t1: float, t2: float, x: float, v0: float, v1: float, v2: float, reflected: FloatRows,
+        rp: tuple[float, float, float], rv: tuple[float, float, float], ra: tuple[float, float, float],
+        kp: tuple[float, float, float], kv: tuple[float, float, float], ki: tuple[float, float, float],
+        s: tuple[float, float, float], with_integral: bool,
+    ) -> tuple[tuple[float, float, float], ...] | None:
+        """:meth:`task_law_floats` on the joint state as six finite floats (``q`` then ``qd``): the same call of
+        :func:`plant.platform_kernels.rehab_task_law`, without the arrays (the caller has checked the floats'
+        finiteness, which :meth:`task_law_floats` checks on its arrays). Returns what it returns.
+        """
+        status, _, tau, xdot, error, force, pose = platform_kernels.rehab_task_law(
+            self._kernel_params, reflected, t1, t2, x, v0, v1, v2, rp, rv, ra, kp, kv, ki, s, with_integral
+        )
+        if status != kernels.OK:
+            return None
+        return tau, xdot, error, force, pose
+
     def _task_terms_floats_separately(
         self, qv: Vector, qdv: Vector
     ) -> tuple[FloatRows, tuple[float, float, float], FloatRows, tuple[float, float, float], tuple[float, float, float]]:

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple, Protocol
 
@@ -443,6 +443,8 @@ class _TaskTermsFloats:
         self._one_pass: Any = None
         #: ``RehabPlatform.task_law_floats`` of the plant, where the law may use it (with :attr:`reflected_rows`).
         self.law_pass: Any = None
+        #: ``RehabPlatform.task_law_on_floats``, set with :attr:`law_pass` (:meth:`ComputedTorqueIntegral.update_floats`).
+        self.law_on_floats: Any = None
         self.reflected_rows: tuple[tuple[float, ...], ...] = ()
         cls = type(target)
         owner = next((c for c in cls.__mro__ if "task_terms_floats" in vars(c)), None)
@@ -456,6 +458,10 @@ class _TaskTermsFloats:
             if self._reflected is not None and law_owner is owner:
                 self.law_pass = target.task_law_floats
                 self.reflected_rows = tuple(tuple(row) for row in self._reflected)
+                # The same pass on the joint state as floats (a host's loop has them as floats), where the class
+                # that defines task_law_floats defines it too.
+                if "task_law_on_floats" in vars(law_owner):
+                    self.law_on_floats = target.task_law_on_floats
             home = getattr(target, "home_configuration", None)
             if callable(home):
                 # Its compiled pass loaded now (from numba's cache, some milliseconds), not in a host's first cycle,
@@ -705,6 +711,53 @@ class ComputedTorqueIntegral(_TaskSpaceLaw):
         self.integral = self.integral + error * self.period_s
         self.last = TaskSample(x, xd, error, force)
         return self._torque(terms, force, qdv)
+
+
+    def update_floats(self, q: Sequence[float], qd: Sequence[float], reference: Reference) -> list[float] | None:
+        """:meth:`update` on the joint state as three floats each (a host's loop has them so): the efforts as a list
+        of floats, the same bits and the same state after it as ``update(t_s, np.array(q), np.array(qd),
+        reference)``; or None, having changed nothing, where :meth:`update` would take a path other than the
+        platform's one compiled pass (``RehabPlatform.task_law_on_floats``): no such pass, friction to add, an
+        ``integral`` or a reference that is not three floats, a non-finite joint state, a check of the pass that
+        fails. Then call :meth:`update`. For :class:`ComputedTorqueIntegral` itself (a subclass that overrides
+        :meth:`update` is not bypassed: :meth:`host_floats`).
+        """
+        floats = self._floats
+        if floats is None or floats.law_pass is None or floats.law_on_floats is None or self.friction is not None:
+            return None
+        integral = self._integral_floats
+        if integral is None:
+            integral = np.asarray(self._integral, dtype=float).tolist()
+        t1, t2, x = q
+        v0, v1, v2 = qd
+        if not math.isfinite(t1 + t2 + x + v0 + v1 + v2) or len(integral) != 3:
+            return None
+        rp, rv, ra = _floats(reference.position), _floats(reference.velocity), _floats(reference.acceleration)
+        if not (isinstance(rp, list) and isinstance(rv, list) and isinstance(ra, list) and len(rp) == len(rv) == len(ra) == 3):
+            return None
+        gains = self._gain_floats
+        if gains is None:
+            gains = self._gain_floats = (tuple(self.kp.tolist()), tuple(self.kv.tolist()), tuple(self.ki.tolist()))
+        kp, kv, ki = gains
+        done = floats.law_on_floats(
+            t1, t2, x, v0, v1, v2, floats.reflected_rows, tuple(rp), tuple(rv), tuple(ra), kp, kv, ki, tuple(integral), True
+        )  # fmt: skip
+        if done is None:
+            return None
+        tau, xd, error, force, pose = done
+        self._last = None
+        self._last_floats = (pose, xd, error, force)
+        e0, e1, e2 = error
+        dt = self.period_s
+        self._integral_floats = [integral[0] + e0 * dt, integral[1] + e1 * dt, integral[2] + e2 * dt]
+        return list(tau)
+
+    def host_floats(self) -> Callable[[Sequence[float], Sequence[float], Reference], list[float] | None] | None:
+        """:meth:`update_floats`, where it stands for this law's :meth:`update` (not overridden on the class or the
+        instance); else None."""
+        if type(self).update is not ComputedTorqueIntegral.update or "update" in vars(self):
+            return None
+        return self.update_floats
 
 
 class ImpedanceControl(_TaskSpaceLaw):

@@ -603,6 +603,9 @@ class _Plan(NamedTuple):
     currents: tuple[tuple[Any, ...], ...]  # (transmission, torque constant, current limit in mA, a, b, efficiency)
     counts_per_turn: list[float]
     rest_speed: list[float] | None
+    # The law of the plan and its float entry (its host_floats(): update on the joint state as floats), or None.
+    law: Any
+    law_floats: Callable[[Sequence[float], Sequence[float], Any], list[float] | None] | None
 
 
 class CyclicController:
@@ -915,6 +918,8 @@ class CyclicController:
             ),
             counts_per_turn=cpt,
             rest_speed=None if self.rest_speed is None else self.rest_speed.tolist(),
+            law=self.law,
+            law_floats=host_floats() if callable(host_floats := getattr(self.law, "host_floats", None)) else None,
         )  # fmt: skip
         self._plan = plan
         return plan
@@ -964,7 +969,10 @@ class CyclicController:
     def step(self) -> CycleSample:
         """Run one cycle (module docstring, steps 1-6 up to the wait for the next period) and return it."""
         (k, t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, q, qd, reference, out, tau,
-         tau_m, current_a, setpoint, clipped, missing, overrun, *_) = self._cycle()  # fmt: skip
+         tau_m, current_a, setpoint, clipped, missing, overrun, q_list, qd_list, tau_list) = self._cycle()  # fmt: skip
+        if out is None:  # the law ran on the floats (_cycle, step 3)
+            q, qd = np.array(q_list), np.array(qd_list)
+            out = tau = np.array(tau_list)
         return CycleSample(
             k=k, t_s=t_s, bus_time_s=bus_time_s, statusword=np.array(statusword, dtype=np.int64),
             position_qc=np.array(position_qc, dtype=np.int64), velocity_rpm=np.array(velocity_rpm, dtype=np.int64),
@@ -976,8 +984,8 @@ class CyclicController:
 
     def _cycle(self, ahead: bool = False) -> tuple[Any, ...]:
         """One cycle: the fields of :class:`CycleSample` in its order, as Python numbers and tuples or lists (the
-        joint state, the law's output and its efforts as arrays), then ``q``, ``qd`` and the efforts as lists of
-        floats; :meth:`step` and :meth:`run` make the arrays.
+        joint state, the law's output and its efforts as arrays, or all four None where the law ran on the floats),
+        then ``q``, ``qd`` and the efforts as lists of floats; :meth:`step` and :meth:`run` make the arrays.
 
         The arithmetic is that of :func:`joint_state_from_actuals`, :func:`currents_for_torques` and
         :func:`setpoints_ma`, element by element in the same order, so the results are the same to the bit; on
@@ -1029,16 +1037,26 @@ class CyclicController:
                 q_list.append(t.joint_position(angle))
                 qd_list.append(t.joint_velocity(omega))
         self._speed_rpm = speeds
-        q, qd = np.array(q_list), np.array(qd_list)
-        # 3. The law.
+        # 3. The law: on the floats where it offers that for its update (host_floats: the same bits and state), its
+        # efforts then the cycle's q, qd, output and efforts (None here: step makes the arrays); else on arrays.
         reference = self.trajectory(t_s)
-        out = self.law.update(t_s, q, qd, reference)
-        if type(out) is not np.ndarray or out.dtype is not _F64:  # (asarray returns another float64 array itself)
-            out = np.asarray(out, dtype=float)
-        tau = out if self.output == "torque" else self.law.joint_torque_from_voltage(out, qd)  # type: ignore[attr-defined]
-        tau_list = out.tolist() if tau is out else np.asarray(tau, dtype=float).tolist()
+        law_floats = plan.law_floats
+        tau_list = None
+        if law_floats is not None and plan.law is self.law and self.output == "torque":
+            tau_list = law_floats(q_list, qd_list, reference)
+        if tau_list is None:
+            q, qd = np.array(q_list), np.array(qd_list)
+            out = self.law.update(t_s, q, qd, reference)
+            if type(out) is not np.ndarray or out.dtype is not _F64:  # (asarray returns another float64 array itself)
+                out = np.asarray(out, dtype=float)
+            tau = out if self.output == "torque" else self.law.joint_torque_from_voltage(out, qd)  # type: ignore[attr-defined]
+            tau_list = out.tolist() if tau is out else np.asarray(tau, dtype=float).tolist()
+        else:
+            q = qd = out = tau = None
         # 4. Currents.
-        qd_branch = qd_list if plan.rest_speed is None else self._branch_speeds(q, tau_list, qd_list, plan.rest_speed)
+        qd_branch = qd_list if plan.rest_speed is None else self._branch_speeds(
+            np.array(q_list) if q is None else q, tau_list, qd_list, plan.rest_speed
+        )  # fmt: skip
         tau_m, current_a, setpoint, clipped = [], [], [], []
         for (t, kt, limit, a, b, efficiency), e, v in zip(plan.currents, tau_list, qd_branch):
             if t is None:
