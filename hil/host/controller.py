@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+from math import floor, isfinite
 import operator
 import threading
 import time
@@ -104,6 +105,7 @@ IntArray = NDArray[np.int64]
 #: The controlword the RxPDO carries every cycle: Switch On + Enable Voltage + Quick Stop off + Enable Operation.
 CONTROLWORD_ENABLE = 0x000F
 _SECONDS_PER_MINUTE = 60.0
+_MA_PER_A = 1000  # canopen_dict.units.a_to_ma's factor
 _CONTROLWORD = int(ODIndex.CONTROLWORD)
 _CURRENT_SET_VALUE = int(ODIndex.CURRENT_MODE_SETTING_VALUE)
 
@@ -1067,7 +1069,18 @@ class CyclicController:
             else:
                 m = t.motor_torque_for(e, v)
             i = m / kt
-            ma = a_to_ma(i)
+            # ma = a_to_ma(i), inline for a finite float: canopen_dict.units.round_half_away(i * 1000), ties away
+            # from zero (the others, a NaN or an infinity among them, through a_to_ma and its error)
+            x = i * _MA_PER_A
+            if type(x) is float and isfinite(x):
+                magnitude = abs(x)
+                ma = floor(magnitude)
+                if magnitude - ma >= 0.5:  # exact: magnitude - floor(magnitude) is
+                    ma += 1
+                if x < 0:
+                    ma = -ma
+            else:
+                ma = a_to_ma(i)
             tau_m.append(m)
             current_a.append(i)
             if abs(ma) > limit:
