@@ -29,6 +29,9 @@ here are compiled into these: a change of ``plant/kernels.py`` must be followed 
 on the platform with its rotors: the terms, the rotors' inertia added to ``M``, then the law's own arithmetic
 :func:`task_space_effort` (whose Python function is the law's float path on any other model), in one call.
 
+:func:`rehab_task_law_into` is the same call with its constants in one array, the reference as floats and its results
+written into an array: a compiled call costs a fraction for arrays and floats of what it costs for tuples.
+
 :func:`rehab_gravity` is ``RehabPlatform.gravity`` in one call: the direct kinematics, the pose and the reduction
 at rest (what a host's gear-direction rule asks of the model each cycle, ``hil.host.controller``).
 
@@ -53,6 +56,8 @@ __all__ = [
     "COMPILED",
     "PLANT_KERNELS_SHA256",
     "REHAB_J_X_SINGULAR",
+    "REHAB_TASK_LAW_CONSTANTS",
+    "REHAB_TASK_LAW_RESULTS",
     "REHAB_TASK_SINGULAR_J",
     "add_rows3",
     "lapack_solve3",
@@ -60,6 +65,7 @@ __all__ = [
     "numpy_matvec3",
     "rehab_gravity",
     "rehab_task_law",
+    "rehab_task_law_into",
     "rehab_task_terms",
     "task_space_effort",
 ]
@@ -379,3 +385,43 @@ def rehab_task_law(
         mass, bias, jac, pose, a, t1d, t2d, xd, rp, rv, ra, kp, kv, ki, s, with_integral
     )
     return (REHAB_TASK_SINGULAR_J if singular else OK), det, tau, xdot, error, force, pose
+
+
+#: :func:`rehab_task_law_into`: the length of its ``const`` (the platform's 29 parameters, ``reflected``'s nine
+#: entries, the three gains' nine) and of its ``out``.
+REHAB_TASK_LAW_CONSTANTS: Final = 47
+REHAB_TASK_LAW_RESULTS: Final = 16
+
+
+@(kernel if COMPILED else _uncompiled)
+def rehab_task_law_into(
+    c: Any, t1: float, t2: float, x: float, t1d: float, t2d: float, xd: float, rp0: float, rp1: float, rp2: float,
+    rv0: float, rv1: float, rv2: float, ra0: float, ra1: float, ra2: float, s0: float, s1: float, s2: float,
+    with_integral: bool, out: Any,
+) -> int:
+    """:func:`rehab_task_law` for a caller with the same constants every call: the same call, another interface.
+
+    ``c`` holds the constants, :data:`REHAB_TASK_LAW_CONSTANTS` floats: the platform's parameters ``prm`` (29),
+    the rows of ``reflected``, then ``kp``, ``kv``, ``ki``; the reference ``rp``, ``rv``, ``ra`` and the integral
+    ``s`` come as floats; ``det J``, ``tau``, ``X_dot``, ``E``, ``F`` and ``X`` are written into ``out``
+    (:data:`REHAB_TASK_LAW_RESULTS` floats, in that order, where the status is ``OK``; left as they were
+    otherwise); returns the status. Compiled, numba takes a float array and floats in a fraction of the time it
+    takes to unbox the tuples and box the results of :func:`rehab_task_law`.
+    """
+    prm = (c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11], c[12], c[13], c[14], c[15], c[16], c[17], c[18], c[19], c[20], c[21], c[22], c[23], c[24], c[25], c[26], c[27], c[28])
+    reflected = ((c[29], c[30], c[31]), (c[32], c[33], c[34]), (c[35], c[36], c[37]))
+    kp, kv, ki = (c[38], c[39], c[40]), (c[41], c[42], c[43]), (c[44], c[45], c[46])
+    status, det, tau, xdot, error, force, pose = rehab_task_law(
+        prm, reflected, t1, t2, x, t1d, t2d, xd, (rp0, rp1, rp2), (rv0, rv1, rv2), (ra0, ra1, ra2), kp, kv, ki,
+        (s0, s1, s2), with_integral,
+    )  # fmt: skip
+    if status != OK:
+        return status
+    out[0] = det
+    for i in range(3):
+        out[1 + i] = tau[i]
+        out[4 + i] = xdot[i]
+        out[7 + i] = error[i]
+        out[10 + i] = force[i]
+        out[13 + i] = pose[i]
+    return status

@@ -61,7 +61,7 @@ import tomllib
 from dataclasses import dataclass, fields, replace
 from importlib import resources
 from pathlib import Path
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -1084,22 +1084,47 @@ class RehabPlatform(Plant):
             return None
         return tau, xdot, error, force, pose
 
-    def task_law_on_floats(
-        self, t1: float, t2: float, x: float, v0: float, v1: float, v2: float, reflected: FloatRows,
-        rp: tuple[float, float, float], rv: tuple[float, float, float], ra: tuple[float, float, float],
-        kp: tuple[float, float, float], kv: tuple[float, float, float], ki: tuple[float, float, float],
-        s: tuple[float, float, float], with_integral: bool,
-    ) -> tuple[tuple[float, float, float], ...] | None:
-        """:meth:`task_law_floats` on the joint state as six finite floats (``q`` then ``qd``): the same call of
-        :func:`plant.platform_kernels.rehab_task_law`, without the arrays (the caller has checked the floats'
-        finiteness, which :meth:`task_law_floats` checks on its arrays). Returns what it returns.
+    def task_law_runner(
+        self, reflected: FloatRows, kp: tuple[float, float, float], kv: tuple[float, float, float],
+        ki: tuple[float, float, float], with_integral: bool,
+    ) -> Callable[..., tuple[Sequence[float], ...] | None]:
+        """:meth:`task_law_floats` with its constants bound, on the joint state as six finite floats:
+        ``run(t1, t2, x, v0, v1, v2, rp, rv, ra, s)`` (``q``, ``qd``, then the reference and the integral, three
+        floats each) returns ``(tau, X_dot, E, F, X)`` (sequences of three floats) or None, as :meth:`task_law_floats`
+        returns them for ``q``, ``qd`` as arrays (the caller has checked the floats' finiteness, which
+        :meth:`task_law_floats` checks on its arrays): the same call of :func:`plant.platform_kernels.rehab_task_law`,
+        the same bits. Compiled, through :func:`plant.platform_kernels.rehab_task_law_into` (its constants an array
+        made here, its results an array of the runner's own: a runner is for one caller at a time).
         """
-        status, _, tau, xdot, error, force, pose = platform_kernels.rehab_task_law(
-            self._kernel_params, reflected, t1, t2, x, v0, v1, v2, rp, rv, ra, kp, kv, ki, s, with_integral
-        )
-        if status != kernels.OK:
-            return None
-        return tau, xdot, error, force, pose
+        prm = self._kernel_params
+        if not platform_kernels.COMPILED:
+            law = platform_kernels.rehab_task_law
+
+            def run_tuples(t1: float, t2: float, x: float, v0: float, v1: float, v2: float, rp: Sequence[float],
+                           rv: Sequence[float], ra: Sequence[float], s: Sequence[float]) -> tuple[Sequence[float], ...] | None:  # fmt: skip
+                status, _, tau, xdot, error, force, pose = law(
+                    prm, reflected, t1, t2, x, v0, v1, v2, tuple(rp), tuple(rv), tuple(ra), kp, kv, ki, tuple(s),
+                    with_integral,
+                )  # fmt: skip
+                return None if status != kernels.OK else (tau, xdot, error, force, pose)
+
+            return run_tuples
+        const = np.array(prm + tuple(v for row in reflected for v in row) + tuple(kp) + tuple(kv) + tuple(ki), dtype=float)
+        if const.shape != (platform_kernels.REHAB_TASK_LAW_CONSTANTS,):
+            raise ValueError(f"task_law_runner: {const.shape[0]} constants, rehab_task_law_into takes "
+                             f"{platform_kernels.REHAB_TASK_LAW_CONSTANTS}")  # fmt: skip
+        out = np.zeros(platform_kernels.REHAB_TASK_LAW_RESULTS)
+        into = platform_kernels.rehab_task_law_into
+        ok = kernels.OK
+
+        def run(t1: float, t2: float, x: float, v0: float, v1: float, v2: float, rp: Sequence[float],
+                rv: Sequence[float], ra: Sequence[float], s: Sequence[float]) -> tuple[Sequence[float], ...] | None:  # fmt: skip
+            if into(const, t1, t2, x, v0, v1, v2, *rp, *rv, *ra, *s, with_integral, out) != ok:
+                return None
+            r = out.tolist()
+            return r[1:4], r[4:7], r[7:10], r[10:13], r[13:16]
+
+        return run
 
     def _task_terms_floats_separately(
         self, qv: Vector, qdv: Vector

@@ -443,8 +443,8 @@ class _TaskTermsFloats:
         self._one_pass: Any = None
         #: ``RehabPlatform.task_law_floats`` of the plant, where the law may use it (with :attr:`reflected_rows`).
         self.law_pass: Any = None
-        #: ``RehabPlatform.task_law_on_floats``, set with :attr:`law_pass` (:meth:`ComputedTorqueIntegral.update_floats`).
-        self.law_on_floats: Any = None
+        #: ``RehabPlatform.task_law_runner``, set with :attr:`law_pass` (:meth:`ComputedTorqueIntegral.update_floats`).
+        self.law_runner: Any = None
         self.reflected_rows: tuple[tuple[float, ...], ...] = ()
         cls = type(target)
         owner = next((c for c in cls.__mro__ if "task_terms_floats" in vars(c)), None)
@@ -460,8 +460,8 @@ class _TaskTermsFloats:
                 self.reflected_rows = tuple(tuple(row) for row in self._reflected)
                 # The same pass on the joint state as floats (a host's loop has them as floats), where the class
                 # that defines task_law_floats defines it too.
-                if "task_law_on_floats" in vars(law_owner):
-                    self.law_on_floats = target.task_law_on_floats
+                if "task_law_runner" in vars(law_owner):
+                    self.law_runner = target.task_law_runner
             home = getattr(target, "home_configuration", None)
             if callable(home):
                 # Its compiled pass loaded now (from numba's cache, some milliseconds), not in a host's first cycle,
@@ -471,6 +471,8 @@ class _TaskTermsFloats:
                 if self.law_pass is not None:
                     z = (0.0, 0.0, 0.0)
                     self.law_pass(home_q, np.zeros(3), self.reflected_rows, z, z, z, z, z, z, z, True)
+                    if self.law_runner is not None:  # and its array form (a runner of its own, not used)
+                        self.law_runner(self.reflected_rows, z, z, z, True)(*home_q.tolist(), 0.0, 0.0, 0.0, z, z, z, z)
 
     def terms(self, q: Array, qd: Array) -> tuple[list[list[float]], list[float], list[list[float]], list[float]]:
         """``(M, c + g, J, X)``: rows of ``M`` and ``J``, the vectors ``c + g`` and ``X``."""
@@ -652,6 +654,8 @@ class ComputedTorqueIntegral(_TaskSpaceLaw):
     """
 
     ki = _ReadOnlyArray(float, drops="_gain_floats")
+    # update_floats' runner (RehabPlatform.task_law_runner) with the gains and rows it is bound to.
+    _runner: tuple[Any, Any, Any] | None = None
 
     def __init__(
         self,
@@ -717,20 +721,22 @@ class ComputedTorqueIntegral(_TaskSpaceLaw):
         """:meth:`update` on the joint state as three floats each (a host's loop has them so): the efforts as a list
         of floats, the same bits and the same state after it as ``update(t_s, np.array(q), np.array(qd),
         reference)``; or None, having changed nothing, where :meth:`update` would take a path other than the
-        platform's one compiled pass (``RehabPlatform.task_law_on_floats``): no such pass, friction to add, an
+        platform's one compiled pass (``RehabPlatform.task_law_runner``): no such pass, friction to add, an
         ``integral`` or a reference that is not three floats, a non-finite joint state, a check of the pass that
         fails. Then call :meth:`update`. For :class:`ComputedTorqueIntegral` itself (a subclass that overrides
         :meth:`update` is not bypassed: :meth:`host_floats`).
         """
         floats = self._floats
-        if floats is None or floats.law_pass is None or floats.law_on_floats is None or self.friction is not None:
+        if floats is None or floats.law_pass is None or floats.law_runner is None or self.friction is not None:
             return None
         integral = self._integral_floats
         if integral is None:
             integral = np.asarray(self._integral, dtype=float).tolist()
+        if len(q) != 3 or len(qd) != 3 or len(integral) != 3:
+            return None
         t1, t2, x = q
         v0, v1, v2 = qd
-        if not math.isfinite(t1 + t2 + x + v0 + v1 + v2) or len(integral) != 3:
+        if not math.isfinite(t1 + t2 + x + v0 + v1 + v2):
             return None
         rp, rv, ra = _floats(reference.position), _floats(reference.velocity), _floats(reference.acceleration)
         if not (isinstance(rp, list) and isinstance(rv, list) and isinstance(ra, list) and len(rp) == len(rv) == len(ra) == 3):
@@ -738,10 +744,11 @@ class ComputedTorqueIntegral(_TaskSpaceLaw):
         gains = self._gain_floats
         if gains is None:
             gains = self._gain_floats = (tuple(self.kp.tolist()), tuple(self.kv.tolist()), tuple(self.ki.tolist()))
-        kp, kv, ki = gains
-        done = floats.law_on_floats(
-            t1, t2, x, v0, v1, v2, floats.reflected_rows, tuple(rp), tuple(rv), tuple(ra), kp, kv, ki, tuple(integral), True
-        )  # fmt: skip
+        runner = self._runner
+        if runner is None or runner[0] is not gains or runner[1] is not floats.reflected_rows:
+            # bound to the gains and the rotors' rows it was made for; made again when either is replaced
+            runner = self._runner = (gains, floats.reflected_rows, floats.law_runner(floats.reflected_rows, *gains, True))
+        done = runner[2](t1, t2, x, v0, v1, v2, rp, rv, ra, integral)
         if done is None:
             return None
         tau, xd, error, force, pose = done

@@ -57,3 +57,24 @@ def test_a_task_space_law_evaluates_the_one_pass_terms_at_home_when_built(monkey
     assert law.fast
     assert seen == [(plant.home_configuration().tolist(), [0.0, 0.0, 0.0])]
     assert law.last is None  # nothing of the law's own state came from it
+
+
+def test_a_computed_torque_law_calls_its_array_kernel_at_home_when_built(monkeypatch: pytest.MonkeyPatch) -> None:
+    # (test_s10host: the law's update_floats runs RehabPlatform.task_law_runner, compiled rehab_task_law_into)
+    seen: list[tuple[float, ...]] = []
+    inner = RehabPlatform.task_law_runner
+
+    def recording(self: RehabPlatform, *bound: Any) -> Any:
+        run = inner(self, *bound)
+
+        def recorded(*state: Any) -> Any:
+            seen.append(state[:6])
+            return run(*state)
+
+        return recorded
+
+    monkeypatch.setattr(RehabPlatform, "task_law_runner", recording)
+    plant = RehabPlatform()
+    law = ComputedTorqueIntegral(CoupledPlant(plant, seed003_coupling(), 1.2e-5), SEED003_EQ98, period_s=1e-3)
+    assert seen == [(*plant.home_configuration().tolist(), 0.0, 0.0, 0.0)]
+    assert law.last is None

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from hil.host import control_laws as cl
 from hil.host.trajectories import Reference
+from plant import platform_kernels
 
 from .test_fast_paths import COUPLED, FRICTION, _platform_run, _state, states
 
@@ -127,3 +128,49 @@ def test_step_on_the_laws_floats_gives_the_array_loops_samples() -> None:
     assert fast.law.last is not None  # type: ignore[attr-defined]
     for controller in (fast, slow):
         controller.network.disconnect()
+
+
+def test_update_floats_takes_gains_and_rows_assigned_anew() -> None:
+    q = COUPLED.base_plant.home_configuration()
+    qd = np.array([0.1, -0.2, 0.01])
+    reference = Reference(np.array([0.1, 0.1, 0.552]), np.array([0.01, 0.0, -0.02]), np.zeros(3))
+    floats, arrays = cl.ComputedTorqueIntegral(COUPLED), cl.ComputedTorqueIntegral(COUPLED)
+    assert _bits(floats.update_floats(q.tolist(), qd.tolist(), reference)) == arrays.update(0.0, q, qd, reference).tobytes()
+    for law in (floats, arrays):
+        law.kp = law.kp * 1.5
+        law.ki = law.ki * 0.5
+    assert _bits(floats.update_floats(q.tolist(), qd.tolist(), reference)) == arrays.update(0.0, q, qd, reference).tobytes()
+    full = ((2e-3, -1e-4, 3e-5), (-1e-4, 1.5e-3, 2e-5), (3e-5, 2e-5, 4.0))
+    floats._floats.reflected_rows = arrays._floats.reflected_rows = full  # type: ignore[union-attr]
+    assert _bits(floats.update_floats(q.tolist(), qd.tolist(), reference)) == arrays.update(0.0, q, qd, reference).tobytes()
+    _same_state(floats, arrays)
+    assert floats.update_floats(q.tolist()[:2], qd.tolist(), reference) is None
+
+
+@settings(max_examples=150, deadline=None)
+@given(drawn=states, with_integral=st.booleans())
+def test_the_array_kernel_is_the_tuple_kernel(drawn, with_integral: bool) -> None:  # type: ignore[no-untyped-def]
+    q, qd, reference, integral, _ = _state(drawn)
+    three = lambda a: tuple(float(v) for v in a)  # noqa: E731
+    rows = cl.ComputedTorqueIntegral(COUPLED)._floats.reflected_rows  # type: ignore[union-attr]
+    gains = (three(cl.SEED003_EQ98.kp), three(cl.SEED003_EQ98.kv), three(cl.SEED003_EQ98.ki))
+    prm = COUPLED.base_plant._kernel_params
+    status, det, *results = platform_kernels.rehab_task_law(
+        prm, rows, *q.tolist(), *qd.tolist(), *map(three, reference), *gains, three(integral), with_integral
+    )  # fmt: skip
+    const = [*prm, *(v for row in rows for v in row), *(v for g in gains for v in g)]
+    assert len(const) == platform_kernels.REHAB_TASK_LAW_CONSTANTS
+    floats = (*q.tolist(), *qd.tolist(), *(v for a in reference for v in three(a)), *three(integral), with_integral)
+    python = getattr(platform_kernels.rehab_task_law_into, "py_func", platform_kernels.rehab_task_law_into)
+    for into, c, out in ((platform_kernels.rehab_task_law_into, np.array(const), np.full(16, -1.0)),
+                         (python, const, [-1.0] * 16)):  # fmt: skip
+        assert into(c, *floats, out) == status
+        want = [det, *(v for r in results[:5] for v in r)] if status == 0 else [-1.0] * 16
+        assert _bits(list(out)) == _bits(want)
+    # the runner the law uses, compiled or not, returns the same
+    run = COUPLED.base_plant.task_law_runner(rows, *gains, with_integral)
+    done = run(*q.tolist(), *qd.tolist(), *(three(a) for a in reference), three(integral))
+    if status == 0:
+        assert done is not None and [_bits(v) for v in done] == [_bits(v) for v in results[:5]]
+    else:
+        assert done is None
