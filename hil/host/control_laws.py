@@ -938,6 +938,32 @@ class PdComputedTorque:
             tau = tau + self.friction.torque(qdv)
         return np.asarray(tau, dtype=float)
 
+    def update_floats(self, q: Sequence[float], qd: Sequence[float], reference: Reference) -> list[float] | None:
+        """:meth:`update` on the joint state as floats (a host's loop has them so): ``Gamma`` as a list of floats, the
+        same bits as ``update(t_s, np.array(q), np.array(qd), reference)``; or None where :meth:`update` would
+        take a path other than the model's inverse dynamics on floats (``inverse_dynamics_floats``): no such
+        method, friction to add, a state or a reference that is not ``n_joints`` floats. Then call :meth:`update`.
+        """
+        inverse = self._inverse_floats
+        n = self.n_joints
+        if inverse is None or inverse[0] is not self.model or self.friction is not None or len(q) != n or len(qd) != n:
+            return None
+        pr, vr, ar = _floats(reference.position), _floats(reference.velocity), _floats(reference.acceleration)
+        if not (type(pr) is list and type(vr) is list and type(ar) is list and len(pr) == len(vr) == len(ar) == n):
+            return None
+        kp, kd = self.kp, self.kd
+        kp = [kp] * n if isinstance(kp, float) else np.asarray(kp, dtype=float).tolist()
+        kd = [kd] * n if isinstance(kd, float) else np.asarray(kd, dtype=float).tolist()
+        u = [a + gd * (vd - v) + gp * (pd - p) for a, gd, vd, v, gp, pd, p in zip(ar, kd, vr, qd, kp, pr, q)]
+        return np.asarray(inverse[1](q, qd, np.array(u)), dtype=float).tolist()  # type: ignore[no-any-return]
+
+    def host_floats(self) -> Callable[[Sequence[float], Sequence[float], Reference], list[float] | None] | None:
+        """:meth:`update_floats`, where it stands for this law's :meth:`update` (not overridden on the class or the
+        instance); else None."""
+        if type(self).update is not PdComputedTorque.update or "update" in vars(self):
+            return None
+        return self.update_floats
+
 
 # -- seed 002: left inverse with PD or VS-MRAC -----------------------------------------------------------------
 
