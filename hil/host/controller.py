@@ -53,6 +53,7 @@ import contextlib
 import math
 from math import floor, isfinite
 import operator
+import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -522,7 +523,10 @@ class _DrivePdos:
         order: list[tuple[int, int] | None] = []
         for number in tx_numbers:
             wanted_of.append(tuple(index for index, of in zip(objects, tx_of) if of == number))
-        self._readers = [PdoValues(node.tpdo[number]).reader(*wanted) for number, wanted in zip(tx_numbers, wanted_of)]
+        tx_values = [PdoValues(node.tpdo[number]) for number in tx_numbers]
+        self._readers = [values.reader(*wanted) for values, wanted in zip(tx_values, wanted_of)]
+        #: Per TxPDO: its PdoValues and the objects its reader reads (for _Actuals' reading of the frames).
+        self.tx_values = tuple(zip(tx_values, (tuple(w) for w in wanted_of)))
         for index, of in zip(objects, tx_of):
             if of is None:
                 order.append(None)
@@ -572,6 +576,11 @@ class _Actuals:
 
     Calling it gives ``(statusword, position_qc, velocity_rpm, current_ma)``, each a tuple over the drives: every
     drive's readers' values concatenated once, then one pick (0 for an object the layout does not map).
+
+    Where every TxPDO's map is on :class:`hil.host.epos2.PdoValues`' struct path (one struct for its frame), the
+    frames are unpacked as the readers unpack them, concatenated, and picked once, without the readers' calls, as long
+    as each map is still mapped as it was when this was made (the same variables, as the readers check); otherwise,
+    and for a frame the struct refuses, the readers read (and raise what they raise).
     """
 
     def __init__(self, pdos: Sequence[_DrivePdos]) -> None:
@@ -584,10 +593,41 @@ class _Actuals:
                 by_object[which].append(zero if position == drive.width else start + position)
             start += drive.width
         n = len(pdos)
-        self._pick = operator.itemgetter(*(p for column in by_object for p in column))
+        picks = [p for column in by_object for p in column]
+        self._pick = operator.itemgetter(*picks)
         self._n = n
+        # The frames' path: per TxPDO (PdoValues, map, its variables' list and count as bound, the frame's unpack),
+        # and the pick of the four values per drive from the frames' values concatenated (and a 0).
+        self._frames: tuple[tuple[Any, ...], ...] | None = None
+        frames, raw_of, at = [], [], 0
+        for drive in pdos:
+            for values, wanted in drive.tx_values:
+                values._current()
+                frame = values._frame
+                if frame is None or not all(index in values._slots for index in wanted):
+                    return
+                frames.append((values.pdo_map, values._source, values._count, frame.unpack_from))
+                raw_of.extend(at + values._slots[index] for index in wanted)
+                at += len(values._variables)
+        raw_of.append(at)  # the 0
+        self._frames = tuple(frames)
+        self._frames_pick = operator.itemgetter(*(raw_of[p] for p in picks))
 
     def __call__(self) -> tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...], tuple[int, ...]]:
+        frames = self._frames
+        if frames is not None:
+            raw: tuple[int, ...] = ()
+            try:
+                for pdo_map, source, count, unpack in frames:
+                    if pdo_map.map is not source or len(source) != count:  # remapped: the readers bind anew
+                        break
+                    raw += unpack(pdo_map.data)
+                else:
+                    values = self._frames_pick(raw + (0,))
+                    n = self._n
+                    return values[:n], values[n : 2 * n], values[2 * n : 3 * n], values[3 * n :]
+            except (struct.error, TypeError):
+                pass  # a short frame: the readers' path (.raw raises canopen's error for it)
         picked: tuple[int, ...] = ()
         for read in self._readers:
             picked += read()  # type: ignore[assignment]
