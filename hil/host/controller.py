@@ -334,11 +334,14 @@ class _Rows:
         (_, t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, _, _, reference, out, tau,
          tau_m, current_a, setpoint, clipped, missing, overrun, q, qd, tau_list) = cycle  # fmt: skip
         # Copies of what the law and the trajectory own (a law may reuse its output array); q, qd and the efforts'
-        # list are the cycle's own.
+        # list are the cycle's own. (_flat_floats inline for a 1-d float array, the trajectories' references.)
+        rp, rv, ra = reference.position, reference.velocity, reference.acceleration
+        rp = rp.tolist() if type(rp) is np.ndarray and rp.dtype is _F64 and rp.ndim == 1 else _flat_floats(rp)
+        rv = rv.tolist() if type(rv) is np.ndarray and rv.dtype is _F64 and rv.ndim == 1 else _flat_floats(rv)
+        ra = ra.tolist() if type(ra) is np.ndarray and ra.dtype is _F64 and ra.ndim == 1 else _flat_floats(ra)
         floats = (
-            t_s, bus_time_s, *q, *qd, *_flat_floats(reference.position), *_flat_floats(reference.velocity),
-            *_flat_floats(reference.acceleration), *(tau_list if tau is out else _flat_floats(out)), *tau_list, *tau_m,
-            *current_a,
+            t_s, bus_time_s, *q, *qd, *rp, *rv, *ra, *(tau_list if tau is out else _flat_floats(out)), *tau_list,
+            *tau_m, *current_a,
         )  # fmt: skip
         ints = (*statusword, *position_qc, *velocity_rpm, *current_actual, *setpoint, missing)
         bools = (*clipped, overrun)
