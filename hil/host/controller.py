@@ -553,6 +553,15 @@ class _DrivePdos:
         self._write_control = control.writer(_CONTROLWORD) if control is not None and control is not current else None
         self._write_current = current.writer(_CURRENT_SET_VALUE)
         self._rx_maps = [node.rpdo[number] for number in rx_numbers]
+        # send() where one RxPDO holds both: the writer's packing inline (PdoValues.packing), while the map is mapped
+        # as it was now and the set value passes the writer's check: (map, its variables, their count, pack_into, the
+        # offset, the set value's bounds); None: through the writer.
+        self._packed: tuple[Any, ...] | None = None
+        packing = current.packing(_CONTROLWORD, _CURRENT_SET_VALUE) if control is current else None
+        if packing is not None:
+            pack_into, at, ((low0, high0, _), (low1, high1, _)) = packing
+            if low0 <= CONTROLWORD_ENABLE <= high0:  # an int: the writer's check of the controlword, once
+                self._packed = (current.pdo_map, *current.bound_map, pack_into, at, low1, high1)
 
     def read(self) -> list[int]:
         """``[statusword, position_qc, velocity_rpm, current_ma]`` of the last TxPDOs received."""
@@ -563,6 +572,19 @@ class _DrivePdos:
 
     def send(self, current_ma: int) -> None:
         """Controlword 0x000F and ``current_ma`` into the RxPDOs, then transmit them."""
+        packed = self._packed
+        if packed is not None:  # the writer's work inline (see __init__), falling back on it
+            pdo_map, source, count, pack_into, at, low, high = packed
+            if pdo_map.map is source and len(source) == count and type(current_ma) is int and low <= current_ma <= high:
+                try:
+                    pack_into(pdo_map.data, at, CONTROLWORD_ENABLE, current_ma)
+                except (struct.error, TypeError):  # refused before writing (writer): the writer's fallback
+                    self._write_both((CONTROLWORD_ENABLE, current_ma))  # type: ignore[misc]
+                else:
+                    pdo_map.update()
+                for rx_map in self._rx_maps:
+                    rx_map.transmit()
+                return
         if self._write_both is not None:  # one RxPDO holds both (the standard layouts)
             self._write_both((CONTROLWORD_ENABLE, current_ma))
         else:

@@ -1447,11 +1447,26 @@ class PdoValues:
 
         return write
 
-    def _putter(self, indices: tuple[int, ...]) -> _Put | None:
-        """``put(data, values)``: the values of ``indices`` packed into ``data`` with one struct call, True, if each
-        passes :meth:`_pack`'s check (the object's min/max within what its field's type holds); False, and
-        nothing written, otherwise. ``None`` unless every object takes the struct path and their fields follow one
-        another. One and two values (a set value; a controlword and a set value) are checked without a loop."""
+    def packing(
+        self, *indices: int
+    ) -> tuple[Callable[..., None], int, tuple[tuple[float, float, bool], ...]] | None:
+        """How :meth:`writer` packs ``indices`` with the map as mapped now: ``(pack_into, offset, checks)``, one
+        struct's ``pack_into`` for their fields from byte ``offset`` of the data, and per value ``(low, high,
+        real)``: it is packed if it is an int (or a float, for ``real``) within ``[low, high]``; or None where
+        :meth:`writer` writes through :meth:`write_values` (an object off the struct path, fields that do not follow
+        one another). For a caller that inlines the writer for a map it checks for a change (``pdo_map.map`` is
+        :attr:`bound_map` and of the same length)."""
+        self._current()
+        return self._packing(indices)
+
+    @property
+    def bound_map(self) -> tuple[Any, int]:
+        """The map's variables' list as last bound and its length then (``pdo_map.map`` is it, and as long, while the
+        map is mapped as it was)."""
+        self._current()
+        return self._source, self._count
+
+    def _packing(self, indices: tuple[int, ...]) -> tuple[Callable[..., None], int, tuple[tuple[float, float, bool], ...]] | None:
         codes: list[str] = []
         checks: list[tuple[float, float, bool]] = []
         start: int | None = None
@@ -1470,8 +1485,18 @@ class PdoValues:
             checks.append((low, high, real))  # within the type's range already (_bind)
         if start is None:
             return None
-        pack_into = struct.Struct("<" + "".join(codes)).pack_into
-        at = start
+        return struct.Struct("<" + "".join(codes)).pack_into, start, tuple(checks)
+
+    def _putter(self, indices: tuple[int, ...]) -> _Put | None:
+        """``put(data, values)``: the values of ``indices`` packed into ``data`` with one struct call, True, if each
+        passes :meth:`_pack`'s check (the object's min/max within what its field's type holds); False, and
+        nothing written, otherwise. ``None`` unless every object takes the struct path and their fields follow one
+        another (:meth:`_packing`). One and two values (a set value; a controlword and a set value) are checked
+        without a loop."""
+        packing = self._packing(indices)
+        if packing is None:
+            return None
+        pack_into, at, checks = packing
         if len(checks) == 1:
             ((low0, high0, real0),) = checks
 
