@@ -419,7 +419,8 @@ class _Lockstep:
         late = now > target
         if now < target:
             self.network.run_for(target - now)
-        return (int(self.network.now_us) - self.start_us) * 1e-6, late
+            now = int(self.network.now_us)
+        return (now - self.start_us) * 1e-6, late
 
     def wait_for(self, done: Callable[[], bool], timeout_s: float) -> bool:
         return done()  # the TxPDOs have arrived inside sync.transmit(), or not at all
