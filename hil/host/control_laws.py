@@ -738,7 +738,10 @@ class ComputedTorqueIntegral(_TaskSpaceLaw):
         v0, v1, v2 = qd
         if not math.isfinite(t1 + t2 + x + v0 + v1 + v2):
             return None
-        rp, rv, ra = _floats(reference.position), _floats(reference.velocity), _floats(reference.acceleration)
+        rp, rv, ra = reference.position, reference.velocity, reference.acceleration  # _floats of each, inline
+        rp = rp.tolist() if type(rp) is np.ndarray and rp.dtype is _F64 else np.asarray(rp, dtype=float).tolist()
+        rv = rv.tolist() if type(rv) is np.ndarray and rv.dtype is _F64 else np.asarray(rv, dtype=float).tolist()
+        ra = ra.tolist() if type(ra) is np.ndarray and ra.dtype is _F64 else np.asarray(ra, dtype=float).tolist()
         if not (isinstance(rp, list) and isinstance(rv, list) and isinstance(ra, list) and len(rp) == len(rv) == len(ra) == 3):
             return None
         gains = self._gain_floats
@@ -757,7 +760,7 @@ class ComputedTorqueIntegral(_TaskSpaceLaw):
         e0, e1, e2 = error
         dt = self.period_s
         self._integral_floats = [integral[0] + e0 * dt, integral[1] + e1 * dt, integral[2] + e2 * dt]
-        return list(tau)
+        return tau if type(tau) is list else list(tau)  # (the compiled runner's lists are its own, made per call)
 
     def host_floats(self) -> Callable[[Sequence[float], Sequence[float], Reference], list[float] | None] | None:
         """:meth:`update_floats`, where it stands for this law's :meth:`update` (not overridden on the class or the
@@ -948,7 +951,10 @@ class PdComputedTorque:
         n = self.n_joints
         if inverse is None or inverse[0] is not self.model or self.friction is not None or len(q) != n or len(qd) != n:
             return None
-        pr, vr, ar = _floats(reference.position), _floats(reference.velocity), _floats(reference.acceleration)
+        pr, vr, ar = reference.position, reference.velocity, reference.acceleration  # _floats of each, inline
+        pr = pr.tolist() if type(pr) is np.ndarray and pr.dtype is _F64 else np.asarray(pr, dtype=float).tolist()
+        vr = vr.tolist() if type(vr) is np.ndarray and vr.dtype is _F64 else np.asarray(vr, dtype=float).tolist()
+        ar = ar.tolist() if type(ar) is np.ndarray and ar.dtype is _F64 else np.asarray(ar, dtype=float).tolist()
         if not (type(pr) is list and type(vr) is list and type(ar) is list and len(pr) == len(vr) == len(ar) == n):
             return None
         kp, kd = self.kp, self.kd
