@@ -36,8 +36,10 @@ and logging), and does the conversion chain of steps 2, 4 and 5 on Python number
 numpy functions below do it (the same bits; numpy's overhead per call on three joints costs several times
 the arithmetic), the built-in transmissions through scalar maps of their own operations, the per-drive constants
 (encoder resolution, home, torque constants, current limits) as numbers taken when they are set: they are read-only
-arrays, and one assigned anew counts from the next cycle. The record keeps each cycle as three flat tuples and
-converts them a block of cycles at a time. canopen's own work
+arrays, and one assigned anew counts from the next cycle. A law that offers ``host_floats()`` (the computed-torque
+laws of :mod:`hil.host.control_laws`) is given the joint state as the loop's floats through the function it returns,
+which gives the bits and the state of its ``update`` or declines (None) and then ``update`` runs on arrays. The
+record keeps each cycle as three flat tuples and converts them a block of cycles at a time. canopen's own work
 stays what it is on a real bus: SYNC, ``PdoMap.on_message`` for every
 TxPDO, ``PdoMap.transmit`` for every RxPDO.
 
