@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple, Protocol
 
@@ -443,6 +443,8 @@ class _TaskTermsFloats:
         self._one_pass: Any = None
         #: ``RehabPlatform.task_law_floats`` of the plant, where the law may use it (with :attr:`reflected_rows`).
         self.law_pass: Any = None
+        #: ``RehabPlatform.task_law_runner``, set with :attr:`law_pass` (:meth:`ComputedTorqueIntegral.update_floats`).
+        self.law_runner: Any = None
         self.reflected_rows: tuple[tuple[float, ...], ...] = ()
         cls = type(target)
         owner = next((c for c in cls.__mro__ if "task_terms_floats" in vars(c)), None)
@@ -456,6 +458,10 @@ class _TaskTermsFloats:
             if self._reflected is not None and law_owner is owner:
                 self.law_pass = target.task_law_floats
                 self.reflected_rows = tuple(tuple(row) for row in self._reflected)
+                # The same pass on the joint state as floats (a host's loop has them as floats), where the class
+                # that defines task_law_floats defines it too.
+                if "task_law_runner" in vars(law_owner):
+                    self.law_runner = target.task_law_runner
             home = getattr(target, "home_configuration", None)
             if callable(home):
                 # Its compiled pass loaded now (from numba's cache, some milliseconds), not in a host's first cycle,
@@ -465,6 +471,8 @@ class _TaskTermsFloats:
                 if self.law_pass is not None:
                     z = (0.0, 0.0, 0.0)
                     self.law_pass(home_q, np.zeros(3), self.reflected_rows, z, z, z, z, z, z, z, True)
+                    if self.law_runner is not None:  # and its array form (a runner of its own, not used)
+                        self.law_runner(self.reflected_rows, z, z, z, True)(*home_q.tolist(), 0.0, 0.0, 0.0, z, z, z, z)
 
     def terms(self, q: Array, qd: Array) -> tuple[list[list[float]], list[float], list[list[float]], list[float]]:
         """``(M, c + g, J, X)``: rows of ``M`` and ``J``, the vectors ``c + g`` and ``X``."""
@@ -646,6 +654,8 @@ class ComputedTorqueIntegral(_TaskSpaceLaw):
     """
 
     ki = _ReadOnlyArray(float, drops="_gain_floats")
+    # update_floats' runner (RehabPlatform.task_law_runner) with the gains and rows it is bound to.
+    _runner: tuple[Any, Any, Any] | None = None
 
     def __init__(
         self,
@@ -705,6 +715,59 @@ class ComputedTorqueIntegral(_TaskSpaceLaw):
         self.integral = self.integral + error * self.period_s
         self.last = TaskSample(x, xd, error, force)
         return self._torque(terms, force, qdv)
+
+
+    def update_floats(self, q: Sequence[float], qd: Sequence[float], reference: Reference) -> list[float] | None:
+        """:meth:`update` on the joint state as three floats each (a host's loop has them so): the efforts as a list
+        of floats, the same bits and the same state after it as ``update(t_s, np.array(q), np.array(qd),
+        reference)``; or None, having changed nothing, where :meth:`update` would take a path other than the
+        platform's one compiled pass (``RehabPlatform.task_law_runner``): no such pass, friction to add, an
+        ``integral`` or a reference that is not three floats, a non-finite joint state, a check of the pass that
+        fails. Then call :meth:`update`. For :class:`ComputedTorqueIntegral` itself (a subclass that overrides
+        :meth:`update` is not bypassed: :meth:`host_floats`).
+        """
+        floats = self._floats
+        if floats is None or floats.law_pass is None or floats.law_runner is None or self.friction is not None:
+            return None
+        integral = self._integral_floats
+        if integral is None:
+            integral = np.asarray(self._integral, dtype=float).tolist()
+        if len(q) != 3 or len(qd) != 3 or len(integral) != 3:
+            return None
+        t1, t2, x = q
+        v0, v1, v2 = qd
+        if not math.isfinite(t1 + t2 + x + v0 + v1 + v2):
+            return None
+        rp, rv, ra = reference.position, reference.velocity, reference.acceleration  # _floats of each, inline
+        rp = rp.tolist() if type(rp) is np.ndarray and rp.dtype is _F64 else np.asarray(rp, dtype=float).tolist()
+        rv = rv.tolist() if type(rv) is np.ndarray and rv.dtype is _F64 else np.asarray(rv, dtype=float).tolist()
+        ra = ra.tolist() if type(ra) is np.ndarray and ra.dtype is _F64 else np.asarray(ra, dtype=float).tolist()
+        if not (isinstance(rp, list) and isinstance(rv, list) and isinstance(ra, list) and len(rp) == len(rv) == len(ra) == 3):
+            return None
+        gains = self._gain_floats
+        if gains is None:
+            gains = self._gain_floats = (tuple(self.kp.tolist()), tuple(self.kv.tolist()), tuple(self.ki.tolist()))
+        runner = self._runner
+        if runner is None or runner[0] is not gains or runner[1] is not floats.reflected_rows:
+            # bound to the gains and the rotors' rows it was made for; made again when either is replaced
+            runner = self._runner = (gains, floats.reflected_rows, floats.law_runner(floats.reflected_rows, *gains, True))
+        done = runner[2](t1, t2, x, v0, v1, v2, rp, rv, ra, integral)
+        if done is None:
+            return None
+        tau, xd, error, force, pose = done
+        self._last = None
+        self._last_floats = (pose, xd, error, force)
+        e0, e1, e2 = error
+        dt = self.period_s
+        self._integral_floats = [integral[0] + e0 * dt, integral[1] + e1 * dt, integral[2] + e2 * dt]
+        return tau if type(tau) is list else list(tau)  # (the compiled runner's lists are its own, made per call)
+
+    def host_floats(self) -> Callable[[Sequence[float], Sequence[float], Reference], list[float] | None] | None:
+        """:meth:`update_floats`, where it stands for this law's :meth:`update` (not overridden on the class or the
+        instance); else None."""
+        if type(self).update is not ComputedTorqueIntegral.update or "update" in vars(self):
+            return None
+        return self.update_floats
 
 
 class ImpedanceControl(_TaskSpaceLaw):
@@ -877,6 +940,35 @@ class PdComputedTorque:
         if self.friction is not None:
             tau = tau + self.friction.torque(qdv)
         return np.asarray(tau, dtype=float)
+
+    def update_floats(self, q: Sequence[float], qd: Sequence[float], reference: Reference) -> list[float] | None:
+        """:meth:`update` on the joint state as floats (a host's loop has them so): ``Gamma`` as a list of floats, the
+        same bits as ``update(t_s, np.array(q), np.array(qd), reference)``; or None where :meth:`update` would
+        take a path other than the model's inverse dynamics on floats (``inverse_dynamics_floats``): no such
+        method, friction to add, a state or a reference that is not ``n_joints`` floats. Then call :meth:`update`.
+        """
+        inverse = self._inverse_floats
+        n = self.n_joints
+        if inverse is None or inverse[0] is not self.model or self.friction is not None or len(q) != n or len(qd) != n:
+            return None
+        pr, vr, ar = reference.position, reference.velocity, reference.acceleration  # _floats of each, inline
+        pr = pr.tolist() if type(pr) is np.ndarray and pr.dtype is _F64 else np.asarray(pr, dtype=float).tolist()
+        vr = vr.tolist() if type(vr) is np.ndarray and vr.dtype is _F64 else np.asarray(vr, dtype=float).tolist()
+        ar = ar.tolist() if type(ar) is np.ndarray and ar.dtype is _F64 else np.asarray(ar, dtype=float).tolist()
+        if not (type(pr) is list and type(vr) is list and type(ar) is list and len(pr) == len(vr) == len(ar) == n):
+            return None
+        kp, kd = self.kp, self.kd
+        kp = [kp] * n if isinstance(kp, float) else np.asarray(kp, dtype=float).tolist()
+        kd = [kd] * n if isinstance(kd, float) else np.asarray(kd, dtype=float).tolist()
+        u = [a + gd * (vd - v) + gp * (pd - p) for a, gd, vd, v, gp, pd, p in zip(ar, kd, vr, qd, kp, pr, q)]
+        return np.asarray(inverse[1](q, qd, np.array(u)), dtype=float).tolist()  # type: ignore[no-any-return]
+
+    def host_floats(self) -> Callable[[Sequence[float], Sequence[float], Reference], list[float] | None] | None:
+        """:meth:`update_floats`, where it stands for this law's :meth:`update` (not overridden on the class or the
+        instance); else None."""
+        if type(self).update is not PdComputedTorque.update or "update" in vars(self):
+            return None
+        return self.update_floats
 
 
 # -- seed 002: left inverse with PD or VS-MRAC -----------------------------------------------------------------

@@ -36,8 +36,10 @@ and logging), and does the conversion chain of steps 2, 4 and 5 on Python number
 numpy functions below do it (the same bits; numpy's overhead per call on three joints costs several times
 the arithmetic), the built-in transmissions through scalar maps of their own operations, the per-drive constants
 (encoder resolution, home, torque constants, current limits) as numbers taken when they are set: they are read-only
-arrays, and one assigned anew counts from the next cycle. The record keeps each cycle as three flat tuples and
-converts them a block of cycles at a time. canopen's own work
+arrays, and one assigned anew counts from the next cycle. A law that offers ``host_floats()`` (the computed-torque
+laws of :mod:`hil.host.control_laws`) is given the joint state as the loop's floats through the function it returns,
+which gives the bits and the state of its ``update`` or declines (None) and then ``update`` runs on arrays. The
+record keeps each cycle as three flat tuples and converts them a block of cycles at a time. canopen's own work
 stays what it is on a real bus: SYNC, ``PdoMap.on_message`` for every
 TxPDO, ``PdoMap.transmit`` for every RxPDO.
 
@@ -51,7 +53,9 @@ from __future__ import annotations
 
 import contextlib
 import math
+from math import floor, isfinite
 import operator
+import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -104,6 +108,7 @@ IntArray = NDArray[np.int64]
 #: The controlword the RxPDO carries every cycle: Switch On + Enable Voltage + Quick Stop off + Enable Operation.
 CONTROLWORD_ENABLE = 0x000F
 _SECONDS_PER_MINUTE = 60.0
+_MA_PER_A = 1000  # canopen_dict.units.a_to_ma's factor
 _CONTROLWORD = int(ODIndex.CONTROLWORD)
 _CURRENT_SET_VALUE = int(ODIndex.CURRENT_MODE_SETTING_VALUE)
 
@@ -331,11 +336,14 @@ class _Rows:
         (_, t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, _, _, reference, out, tau,
          tau_m, current_a, setpoint, clipped, missing, overrun, q, qd, tau_list) = cycle  # fmt: skip
         # Copies of what the law and the trajectory own (a law may reuse its output array); q, qd and the efforts'
-        # list are the cycle's own.
+        # list are the cycle's own. (_flat_floats inline for a 1-d float array, the trajectories' references.)
+        rp, rv, ra = reference.position, reference.velocity, reference.acceleration
+        rp = rp.tolist() if type(rp) is np.ndarray and rp.dtype is _F64 and rp.ndim == 1 else _flat_floats(rp)
+        rv = rv.tolist() if type(rv) is np.ndarray and rv.dtype is _F64 and rv.ndim == 1 else _flat_floats(rv)
+        ra = ra.tolist() if type(ra) is np.ndarray and ra.dtype is _F64 and ra.ndim == 1 else _flat_floats(ra)
         floats = (
-            t_s, bus_time_s, *q, *qd, *_flat_floats(reference.position), *_flat_floats(reference.velocity),
-            *_flat_floats(reference.acceleration), *(tau_list if tau is out else _flat_floats(out)), *tau_list, *tau_m,
-            *current_a,
+            t_s, bus_time_s, *q, *qd, *rp, *rv, *ra, *(tau_list if tau is out else _flat_floats(out)), *tau_list,
+            *tau_m, *current_a,
         )  # fmt: skip
         ints = (*statusword, *position_qc, *velocity_rpm, *current_actual, *setpoint, missing)
         bools = (*clipped, overrun)
@@ -413,7 +421,8 @@ class _Lockstep:
         late = now > target
         if now < target:
             self.network.run_for(target - now)
-        return (int(self.network.now_us) - self.start_us) * 1e-6, late
+            now = int(self.network.now_us)
+        return (now - self.start_us) * 1e-6, late
 
     def wait_for(self, done: Callable[[], bool], timeout_s: float) -> bool:
         return done()  # the TxPDOs have arrived inside sync.transmit(), or not at all
@@ -520,7 +529,10 @@ class _DrivePdos:
         order: list[tuple[int, int] | None] = []
         for number in tx_numbers:
             wanted_of.append(tuple(index for index, of in zip(objects, tx_of) if of == number))
-        self._readers = [PdoValues(node.tpdo[number]).reader(*wanted) for number, wanted in zip(tx_numbers, wanted_of)]
+        tx_values = [PdoValues(node.tpdo[number]) for number in tx_numbers]
+        self._readers = [values.reader(*wanted) for values, wanted in zip(tx_values, wanted_of)]
+        #: Per TxPDO: its PdoValues and the objects its reader reads (for _Actuals' reading of the frames).
+        self.tx_values = tuple(zip(tx_values, (tuple(w) for w in wanted_of)))
         for index, of in zip(objects, tx_of):
             if of is None:
                 order.append(None)
@@ -544,6 +556,15 @@ class _DrivePdos:
         self._write_control = control.writer(_CONTROLWORD) if control is not None and control is not current else None
         self._write_current = current.writer(_CURRENT_SET_VALUE)
         self._rx_maps = [node.rpdo[number] for number in rx_numbers]
+        # send() where one RxPDO holds both: the writer's packing inline (PdoValues.packing), while the map is mapped
+        # as it was now and the set value passes the writer's check: (map, its variables, their count, pack_into, the
+        # offset, the set value's bounds); None: through the writer.
+        self._packed: tuple[Any, ...] | None = None
+        packing = current.packing(_CONTROLWORD, _CURRENT_SET_VALUE) if control is current else None
+        if packing is not None:
+            pack_into, at, ((low0, high0, _), (low1, high1, _)) = packing
+            if low0 <= CONTROLWORD_ENABLE <= high0:  # an int: the writer's check of the controlword, once
+                self._packed = (current.pdo_map, *current.bound_map, pack_into, at, low1, high1)
 
     def read(self) -> list[int]:
         """``[statusword, position_qc, velocity_rpm, current_ma]`` of the last TxPDOs received."""
@@ -554,6 +575,19 @@ class _DrivePdos:
 
     def send(self, current_ma: int) -> None:
         """Controlword 0x000F and ``current_ma`` into the RxPDOs, then transmit them."""
+        packed = self._packed
+        if packed is not None:  # the writer's work inline (see __init__), falling back on it
+            pdo_map, source, count, pack_into, at, low, high = packed
+            if pdo_map.map is source and len(source) == count and type(current_ma) is int and low <= current_ma <= high:
+                try:
+                    pack_into(pdo_map.data, at, CONTROLWORD_ENABLE, current_ma)
+                except (struct.error, TypeError):  # refused before writing (writer): the writer's fallback
+                    self._write_both((CONTROLWORD_ENABLE, current_ma))  # type: ignore[misc]
+                else:
+                    pdo_map.update()
+                for rx_map in self._rx_maps:
+                    rx_map.transmit()
+                return
         if self._write_both is not None:  # one RxPDO holds both (the standard layouts)
             self._write_both((CONTROLWORD_ENABLE, current_ma))
         else:
@@ -570,6 +604,11 @@ class _Actuals:
 
     Calling it gives ``(statusword, position_qc, velocity_rpm, current_ma)``, each a tuple over the drives: every
     drive's readers' values concatenated once, then one pick (0 for an object the layout does not map).
+
+    Where every TxPDO's map is on :class:`hil.host.epos2.PdoValues`' struct path (one struct for its frame), the
+    frames are unpacked as the readers unpack them, concatenated, and picked once, without the readers' calls, as long
+    as each map is still mapped as it was when this was made (the same variables, as the readers check); otherwise,
+    and for a frame the struct refuses, the readers read (and raise what they raise).
     """
 
     def __init__(self, pdos: Sequence[_DrivePdos]) -> None:
@@ -582,10 +621,41 @@ class _Actuals:
                 by_object[which].append(zero if position == drive.width else start + position)
             start += drive.width
         n = len(pdos)
-        self._pick = operator.itemgetter(*(p for column in by_object for p in column))
+        picks = [p for column in by_object for p in column]
+        self._pick = operator.itemgetter(*picks)
         self._n = n
+        # The frames' path: per TxPDO (PdoValues, map, its variables' list and count as bound, the frame's unpack),
+        # and the pick of the four values per drive from the frames' values concatenated (and a 0).
+        self._frames: tuple[tuple[Any, ...], ...] | None = None
+        frames, raw_of, at = [], [], 0
+        for drive in pdos:
+            for values, wanted in drive.tx_values:
+                values._current()
+                frame = values._frame
+                if frame is None or not all(index in values._slots for index in wanted):
+                    return
+                frames.append((values.pdo_map, values._source, values._count, frame.unpack_from))
+                raw_of.extend(at + values._slots[index] for index in wanted)
+                at += len(values._variables)
+        raw_of.append(at)  # the 0
+        self._frames = tuple(frames)
+        self._frames_pick = operator.itemgetter(*(raw_of[p] for p in picks))
 
     def __call__(self) -> tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...], tuple[int, ...]]:
+        frames = self._frames
+        if frames is not None:
+            raw: tuple[int, ...] = ()
+            try:
+                for pdo_map, source, count, unpack in frames:
+                    if pdo_map.map is not source or len(source) != count:  # remapped: the readers bind anew
+                        break
+                    raw += unpack(pdo_map.data)
+                else:
+                    values = self._frames_pick(raw + (0,))
+                    n = self._n
+                    return values[:n], values[n : 2 * n], values[2 * n : 3 * n], values[3 * n :]
+            except (struct.error, TypeError):
+                pass  # a short frame: the readers' path (.raw raises canopen's error for it)
         picked: tuple[int, ...] = ()
         for read in self._readers:
             picked += read()  # type: ignore[assignment]
@@ -603,6 +673,9 @@ class _Plan(NamedTuple):
     currents: tuple[tuple[Any, ...], ...]  # (transmission, torque constant, current limit in mA, a, b, efficiency)
     counts_per_turn: list[float]
     rest_speed: list[float] | None
+    # The law of the plan and its float entry (its host_floats(): update on the joint state as floats), or None.
+    law: Any
+    law_floats: Callable[[Sequence[float], Sequence[float], Any], list[float] | None] | None
 
 
 class CyclicController:
@@ -915,6 +988,8 @@ class CyclicController:
             ),
             counts_per_turn=cpt,
             rest_speed=None if self.rest_speed is None else self.rest_speed.tolist(),
+            law=self.law,
+            law_floats=host_floats() if callable(host_floats := getattr(self.law, "host_floats", None)) else None,
         )  # fmt: skip
         self._plan = plan
         return plan
@@ -964,7 +1039,10 @@ class CyclicController:
     def step(self) -> CycleSample:
         """Run one cycle (module docstring, steps 1-6 up to the wait for the next period) and return it."""
         (k, t_s, bus_time_s, statusword, position_qc, velocity_rpm, current_actual, q, qd, reference, out, tau,
-         tau_m, current_a, setpoint, clipped, missing, overrun, *_) = self._cycle()  # fmt: skip
+         tau_m, current_a, setpoint, clipped, missing, overrun, q_list, qd_list, tau_list) = self._cycle()  # fmt: skip
+        if out is None:  # the law ran on the floats (_cycle, step 3)
+            q, qd = np.array(q_list), np.array(qd_list)
+            out = tau = np.array(tau_list)
         return CycleSample(
             k=k, t_s=t_s, bus_time_s=bus_time_s, statusword=np.array(statusword, dtype=np.int64),
             position_qc=np.array(position_qc, dtype=np.int64), velocity_rpm=np.array(velocity_rpm, dtype=np.int64),
@@ -976,8 +1054,8 @@ class CyclicController:
 
     def _cycle(self, ahead: bool = False) -> tuple[Any, ...]:
         """One cycle: the fields of :class:`CycleSample` in its order, as Python numbers and tuples or lists (the
-        joint state, the law's output and its efforts as arrays), then ``q``, ``qd`` and the efforts as lists of
-        floats; :meth:`step` and :meth:`run` make the arrays.
+        joint state, the law's output and its efforts as arrays, or all four None where the law ran on the floats),
+        then ``q``, ``qd`` and the efforts as lists of floats; :meth:`step` and :meth:`run` make the arrays.
 
         The arithmetic is that of :func:`joint_state_from_actuals`, :func:`currents_for_torques` and
         :func:`setpoints_ma`, element by element in the same order, so the results are the same to the bit; on
@@ -1029,16 +1107,26 @@ class CyclicController:
                 q_list.append(t.joint_position(angle))
                 qd_list.append(t.joint_velocity(omega))
         self._speed_rpm = speeds
-        q, qd = np.array(q_list), np.array(qd_list)
-        # 3. The law.
+        # 3. The law: on the floats where it offers that for its update (host_floats: the same bits and state), its
+        # efforts then the cycle's q, qd, output and efforts (None here: step makes the arrays); else on arrays.
         reference = self.trajectory(t_s)
-        out = self.law.update(t_s, q, qd, reference)
-        if type(out) is not np.ndarray or out.dtype is not _F64:  # (asarray returns another float64 array itself)
-            out = np.asarray(out, dtype=float)
-        tau = out if self.output == "torque" else self.law.joint_torque_from_voltage(out, qd)  # type: ignore[attr-defined]
-        tau_list = out.tolist() if tau is out else np.asarray(tau, dtype=float).tolist()
+        law_floats = plan.law_floats
+        tau_list = None
+        if law_floats is not None and plan.law is self.law and self.output == "torque":
+            tau_list = law_floats(q_list, qd_list, reference)
+        if tau_list is None:
+            q, qd = np.array(q_list), np.array(qd_list)
+            out = self.law.update(t_s, q, qd, reference)
+            if type(out) is not np.ndarray or out.dtype is not _F64:  # (asarray returns another float64 array itself)
+                out = np.asarray(out, dtype=float)
+            tau = out if self.output == "torque" else self.law.joint_torque_from_voltage(out, qd)  # type: ignore[attr-defined]
+            tau_list = out.tolist() if tau is out else np.asarray(tau, dtype=float).tolist()
+        else:
+            q = qd = out = tau = None
         # 4. Currents.
-        qd_branch = qd_list if plan.rest_speed is None else self._branch_speeds(q, tau_list, qd_list, plan.rest_speed)
+        qd_branch = qd_list if plan.rest_speed is None else self._branch_speeds(
+            np.array(q_list) if q is None else q, tau_list, qd_list, plan.rest_speed
+        )  # fmt: skip
         tau_m, current_a, setpoint, clipped = [], [], [], []
         for (t, kt, limit, a, b, efficiency), e, v in zip(plan.currents, tau_list, qd_branch):
             if t is None:
@@ -1049,7 +1137,18 @@ class CyclicController:
             else:
                 m = t.motor_torque_for(e, v)
             i = m / kt
-            ma = a_to_ma(i)
+            # ma = a_to_ma(i), inline for a finite float: canopen_dict.units.round_half_away(i * 1000), ties away
+            # from zero (the others, a NaN or an infinity among them, through a_to_ma and its error)
+            x = i * _MA_PER_A
+            if type(x) is float and isfinite(x):
+                magnitude = abs(x)
+                ma = floor(magnitude)
+                if magnitude - ma >= 0.5:  # exact: magnitude - floor(magnitude) is
+                    ma += 1
+                if x < 0:
+                    ma = -ma
+            else:
+                ma = a_to_ma(i)
             tau_m.append(m)
             current_a.append(i)
             if abs(ma) > limit:
