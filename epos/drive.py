@@ -836,7 +836,9 @@ class EposDrive:
 
     # -- quiet ticks, run elsewhere -------------------------------------------------------------
 
-    def begin_quiet_ticks(self, now_us: int, max_ticks: int, row: MutableSequence[float]) -> int:
+    def begin_quiet_ticks(
+        self, now_us: int, max_ticks: int, row: MutableSequence[float], past_made: bool = False
+    ) -> int:
         """How many ticks from ``now_us`` on are quiet for this drive, and its current loop's data in ``row``.
 
         A quiet tick is one in which what arrives leaves nothing to do but send what it made at once (a
@@ -867,11 +869,17 @@ class EposDrive:
             demand and the state columns every time. A writable, contiguous float64 buffer (a numpy row, or a
             ``memoryview`` of one, the cheapest) is written with one ``struct`` call per block of columns.
 
+        past_made : bool, default False
+            Whether the stretch may go on past a first tick whose intake made frames (see below): the caller checks
+            that every other node only latches them (:meth:`latches_only`), takes them with
+            :meth:`take_made_at_intake` after a stretch of more than one tick and delivers them after it.
+
         The frames latched for the tick at ``now_us`` are taken in first, as the tick itself would take them in
         (the caller has delivered everything due at that tick); if they leave anything to do, the tick is not
         quiet and runs the ordinary way. The frames they make are that tick's first either way: the ordinary
         tick sends them first, :meth:`end_quiet_ticks` returns them first; the stretch is then one tick long (they
-        reach the other nodes at the next tick, delivered as usual).
+        reach the other nodes at the next tick, delivered as usual), unless ``past_made``
+        (:attr:`made_at_intake`).
 
         Returns
         -------
@@ -937,7 +945,7 @@ class EposDrive:
         ticks = -(-(horizon_us - now_us) // TICK_US)
         if ticks > max_ticks:
             ticks = max_ticks
-        if self._dispatched and ticks > 1:
+        if self._dispatched and ticks > 1 and not past_made:
             # Frames sent at this tick reach the other nodes at the next one, where they are delivered as usual.
             ticks = 1
         if ticks <= 0:
@@ -1026,6 +1034,21 @@ class EposDrive:
         self._quiet_key = key
         self._quiet_buffer = row if buffer else None
 
+    @property
+    def made_at_intake(self) -> list[CanFrame]:
+        """The frames the intake of :meth:`begin_quiet_ticks` made at the stretch's first tick (a SYNC's TxPDOs),
+        not handed over yet (usually empty); :meth:`end_quiet_ticks` returns them first. The list itself: read it,
+        do not change it."""
+        return self._dispatched
+
+    def take_made_at_intake(self) -> list[CanFrame]:
+        """Hand over :attr:`made_at_intake` (a stretch of more than one tick, ``past_made``): the caller sends them
+        as the first tick's, and :meth:`end_quiet_ticks` returns only the last tick's frames."""
+        out = self._dispatched
+        if out:
+            self._dispatched = []
+        return out
+
     def latches_only(self, frame: CanFrame) -> bool:
         """Whether taking ``frame`` in would only count it as ignored or latch it for the next SYNC.
 
@@ -1062,7 +1085,8 @@ class EposDrive:
         """Take back the state of ``ticks`` quiet ticks run from ``now_us`` on (:meth:`begin_quiet_ticks`).
 
         The result is the frames of the stretch's last tick, in the order that tick would send them: first those
-        that taking in the frames made (:meth:`begin_quiet_ticks`: a stretch of one tick then), then, if the tick
+        that taking in the frames made (:meth:`begin_quiet_ticks`: a stretch of one tick then, or a longer one whose
+        caller took them with :meth:`take_made_at_intake`), then, if the tick
         is at a whole millisecond, those of the rest of that tick, which runs here on the state taken back (as the
         tick's own steps 7-8 would: the 1 kHz tasks on the shaft after the tick, then the services); stamped with
         that tick's time. Usually ``[]``.

@@ -840,6 +840,10 @@ class CoSimulation:
         #: tick; the 1 kHz tasks' and services', at a whole millisecond), as ``(node_id, frame)`` in the drives'
         #: order (:meth:`run_quiet_ticks`); the scheduler sends them as that tick's and empties the list.
         self.last_tick_frames: list[tuple[int, CanFrame]] = []
+        #: The frames the drives' intake made at the first tick of a quiet stretch of more than one tick (a SYNC's
+        #: TxPDOs, which every other drive only latches: ``past_made``), as :attr:`last_tick_frames`; the scheduler
+        #: sends them as that tick's, delivers them to the other drives and empties the list.
+        self.first_tick_frames: list[tuple[int, CanFrame]] = []
         #: Whether the drives' (joint) order is ascending node IDs, so that :attr:`last_tick_frames` come in node-ID
         #: order (the scheduler sorts them otherwise).
         self.frames_in_node_order: bool = node_ids == sorted(node_ids)
@@ -852,6 +856,8 @@ class CoSimulation:
         # the row object changes); and the plan they belong to.
         self._quiet_drives: tuple[tuple[Callable[..., Any], Callable[..., Any], int, memoryview], ...] = ()
         self._quiet_drives_plan: tuple[Any, ...] | None = None
+        # With it: each drive, its node ID and its latches_only (past_made's check, _made_latched).
+        self._quiet_latches: tuple[tuple[Any, int, Callable[[CanFrame], bool]], ...] = ()
         # Built (and compiled, or loaded from numba's cache) now, not at the first quiet tick: a real-time run
         # must not stall there.
         self._quiet_plan: tuple[Any, ...] | tuple[()] | None = self._make_quiet_plan()
@@ -1033,7 +1039,7 @@ class CoSimulation:
                 produced_at.extend(produced)
 
     def run_quiet_ticks(
-        self, now_us: int, max_ticks: int, segment: Callable[[int, int], int] | None = None
+        self, now_us: int, max_ticks: int, segment: Callable[[int, int], int] | None = None, past_made: bool = False
     ) -> int:
         """Run up to ``max_ticks`` quiet ticks from ``now_us`` in one compiled call; return how many ran (maybe 0).
 
@@ -1058,6 +1064,12 @@ class CoSimulation:
         the drives frames that :meth:`epos.EposDrive.latches_only` accepts (a timed medium's deliveries,
         :meth:`hil.scheduler.Scheduler.run_quiet`); the parts run in the same compiled state, so the ticks are the
         same as in one call. An exception from it ends the stretch after the ticks that ran and propagates.
+
+        ``past_made`` (the ideal medium's scheduler, without ``segment``): the stretch may go on past a first tick
+        whose intake made frames (a SYNC's TxPDOs) if every other drive only latches each of them
+        (:meth:`epos.EposDrive.latches_only`, asked after every drive's intake); a stretch of more than one tick then
+        leaves them in :attr:`first_tick_frames`, stamped with that tick, for the scheduler to send and to deliver
+        to the others after the stretch (they latch them then instead of at the second tick: the same).
         """
         plan = self._quiet_plan
         if plan is None or (self.quiet_ticks and not plan):  # forced on after construction: build it now
@@ -1074,9 +1086,14 @@ class CoSimulation:
         drives = self._quiet_drives
         ticks = max_ticks
         for begin, _, _, row in drives:
-            ticks = begin(now_us, ticks, row)
+            ticks = begin(now_us, ticks, row, past_made)
             if ticks <= 0:
                 return 0
+        made_first = False  # whether the drives' intake made frames (past_made: they may go past them)
+        if past_made and ticks > 1:
+            made_first, latched = self._made_latched()
+            if not latched:
+                ticks = 1  # someone does more with them at the next tick: it is delivered as usual
         pack_state, rec, rec_bytes, _ = self._quiet_buffers
         if ticks > rec.shape[0]:  # never: a stretch ends at the next whole millisecond at the latest
             return 0
@@ -1095,6 +1112,11 @@ class CoSimulation:
                 raise error
             return 0
         self._record_quiet_rows(now_us, ran)
+        if made_first and ran > 1:  # the first tick's frames, apart from the last tick's (end_quiet_ticks)
+            first = self.first_tick_frames
+            for drive, node_id, _ in self._quiet_latches:
+                for frame in drive.take_made_at_intake():
+                    first.append((node_id, frame))
         made = self.last_tick_frames
         for _, end, node_id, row in drives:  # the rows the loop left its results in
             frames = end(now_us, ran, row)
@@ -1116,6 +1138,24 @@ class CoSimulation:
             for drive, row in zip(self.drives, rows)
         )
         self._quiet_drives_plan = plan
+        self._quiet_latches = tuple(
+            (drive, drive.node_id, drive.latches_only) for drive in self.drives  # type: ignore[attr-defined]
+        )
+
+    def _made_latched(self) -> tuple[bool, bool]:
+        """Whether the drives' intake at a stretch's first tick made frames, and whether every other drive only
+        latches each of them (:meth:`run_quiet_ticks`, ``past_made``)."""
+        checks = self._quiet_latches
+        made_any = False
+        for drive, node_id, _ in checks:
+            made = drive.made_at_intake
+            if made:
+                made_any = True
+                for frame in made:
+                    for other, other_id, latches_only in checks:
+                        if other_id != node_id and not latches_only(frame):
+                            return True, False
+        return made_any, True
 
     def _take_state(self) -> None:
         """Take the state a quiet stretch left in its arrays (:attr:`_held`) back into the lists the ticks use.

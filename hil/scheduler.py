@@ -305,6 +305,9 @@ class Scheduler:
         # Whether the frames a quiet stretch ends with (the group's last_tick_frames, in its drives' order) are in
         # node-ID order already, so that _send_made need not sort them.
         self._made_in_order = bool(getattr(self._quiet_group, "frames_in_node_order", False))
+        # Whether a stretch may go past a first tick whose intake made frames the others only latch (a co-simulation's
+        # on the ideal medium: run_quiet's past_made).
+        self._past_made = medium is None and hasattr(self._quiet_group, "first_tick_frames")
         # A free group's wait for its kernel (run_until calls it before a stretch); None: nothing to wait for.
         self._wait_ready: Callable[[], object] | None = getattr(self._quiet_group, "wait_ready", None)
         # Each drive's latches_only (a co-simulation port's drive's), for stretches that run through deliveries
@@ -508,11 +511,94 @@ class Scheduler:
             if wait_ready is not None:
                 wait_ready()
         while self._now_us < target:
-            if quiet and self.run_quiet((target - self._now_us) // self.tick_us, through_deliveries=True):
+            if quiet and self.run_quiet((target - self._now_us) // self.tick_us, through_deliveries=True, past_made=True):
                 continue
             self.step()
 
-    def run_quiet(self, max_ticks: int, *, through_deliveries: bool = False, settle_mark: int | None = None) -> int:
+    def run_ahead(self, t_us: int, hold_from_us: int) -> None:
+        """:meth:`run_until` ``t_us``, but stop after the first tick at or after ``hold_from_us`` that sends frames.
+
+        For a caller that is behind the simulation (:meth:`hil.host.lockstep.LockstepNetwork.look_ahead`: a host at
+        ``hold_from_us`` that will send only frames the drives only latch, handed to them with :meth:`deliver_now`):
+        the simulation stops where a drive's frame would reach the others after the host's frames; a stretch that
+        starts at or after ``hold_from_us`` ends at its first tick if that tick sends frames (``past_made`` only
+        before it). The same ticks as :meth:`run_until`, in other calls. Ideal medium only.
+
+        Raises
+        ------
+        ValueError
+            As :meth:`run_until`; or with a timed medium.
+        """
+        if self.medium is not None:
+            raise ValueError("run_ahead is for the ideal medium")
+        target = check_whole_ticks("t_us", t_us, self.tick_us)
+        if target < self._now_us:
+            raise ValueError(f"t_us = {target} us lies before now_us = {self._now_us} us")
+        quiet = self._quiet_group is not None
+        if quiet and target > self._now_us:
+            wait_ready = self._wait_ready
+            if wait_ready is not None:
+                wait_ready()
+        tick_us = self.tick_us
+        while self._now_us < target:
+            start_us = self._now_us
+            if not (
+                quiet
+                and self.run_quiet(
+                    (target - start_us) // tick_us, through_deliveries=True, past_made=start_us < hold_from_us
+                )
+            ):
+                self.step()
+            if self._echo and self._now_us - tick_us >= hold_from_us:
+                return  # the last tick sent frames (left in the echo): the caller catches up first
+
+    @property
+    def tells_latches(self) -> bool:
+        """Whether every drive can say which frames it only latches (:meth:`latched_only` never returns ``None``)."""
+        return self._latch_checks is not None
+
+    def latched_only(self, frame: CanFrame) -> bool | None:
+        """Whether every drive would only count or latch ``frame`` from outside (:meth:`epos.EposDrive.latches_only`,
+        in the drives' present state); ``None`` if a drive cannot say (it has no ``latches_only``)."""
+        checks = self._latch_checks
+        if checks is None:
+            return None
+        return all(check(frame) for check in checks)
+
+    def deliver_now(self, frame: CanFrame) -> None:
+        """Hand a frame from outside to every drive at once, stamped as it is (ideal medium).
+
+        For a frame that the ideal medium would have delivered at an earlier tick, its stamp, than ``now_us`` (a
+        caller behind the simulation, :meth:`run_ahead`) and that every drive only latches (:meth:`latched_only`):
+        taking it in at their next tick comes to the same. Goes to ``monitor`` and is counted as :meth:`step` (a)
+        does; the frames the drives sent at the previous tick, still to be delivered at ``now_us``, come after it.
+
+        Raises
+        ------
+        ValueError
+            With a timed medium, or if ``frame`` is stamped at or after ``now_us`` (:meth:`inject` it).
+        """
+        if self.medium is not None:
+            raise ValueError("deliver_now is for the ideal medium")
+        if frame.timestamp_us >= self._now_us:
+            raise ValueError(
+                f"a frame stamped {frame.timestamp_us} us is not behind now_us = {self._now_us} us: inject it"
+            )
+        self._queued += 1
+        self._frames_in += 1
+        if self.monitor is not None:
+            self.monitor(frame)
+        for receive in self._receivers:
+            receive(frame)
+
+    def run_quiet(
+        self,
+        max_ticks: int,
+        *,
+        through_deliveries: bool = False,
+        settle_mark: int | None = None,
+        past_made: bool = False,
+    ) -> int:
         """Run up to ``max_ticks`` ticks at once if nothing is on the bus and the drives have nothing to do.
 
         For a scheduler on the ports of one :class:`~hil.cosim.CoSimulation`, or on :class:`epos.EposDrive` drives
@@ -535,6 +621,12 @@ class Scheduler:
         (from :meth:`mark`) the stretch ends with the tick after which :meth:`settled` turns true, so that a caller
         waiting for it sees it at the same tick as stepping one by one.
 
+        ``past_made`` (the ideal medium and a co-simulation's ports; :meth:`run_until` asks for it): the stretch may
+        go on past a first tick at which the frames delivered made the drives send frames (a SYNC's TxPDOs), when
+        every other drive only latches them (:meth:`~hil.cosim.CoSimulation.run_quiet_ticks`). Those frames go to
+        ``monitor`` and ``sink`` after the stretch, stamped with that first tick, before the stretch's last tick's,
+        and to the other drives then, stamped with the second tick (which they would have been delivered at).
+
         Returns
         -------
         int
@@ -553,7 +645,12 @@ class Scheduler:
             # ignores). If it is not, this tick runs here the ordinary way (steps b and c), after the delivery.
             t_us = self._now_us
             self._deliver(t_us)
-            ran = int(group.run_quiet_ticks(t_us, max_ticks))
+            if past_made and self._past_made:
+                ran = int(group.run_quiet_ticks(t_us, max_ticks, None, True))
+                if ran > 1 and group.first_tick_frames:
+                    self._send_first(group, t_us)
+            else:
+                ran = int(group.run_quiet_ticks(t_us, max_ticks))
             if not ran:
                 self._advance_and_send(t_us)
                 return 1
@@ -651,6 +748,22 @@ class Scheduler:
         self._ticks += ran
         self._now_us = t_us + ran * tick_us
         return ran
+
+    def _send_first(self, group: Any, t_us: int) -> None:
+        """Step (c) of a stretch's first tick at ``t_us``, after the stretch (``past_made``): the frames the drives'
+        intake made there (the group's ``first_tick_frames``) to the monitor and the sink, and at once to the other
+        drives, stamped with the next tick (the stretch's last tick's frames follow as its own step c)."""
+        made = group.first_tick_frames
+        group.first_tick_frames = []
+        self._send_made(made, t_us)
+        echo = self._echo
+        self._echo = []
+        others = self._others
+        next_us = t_us + self.tick_us
+        for sender, frame in echo:
+            stamped = restamped(frame, next_us)
+            for receive in others[sender]:
+                receive(stamped)
 
     def _send_made(self, made: list[tuple[int, CanFrame]], t_us: int) -> None:
         """Step (c) for the frames ``(node_id, frame)`` the drives made at the tick at ``t_us`` (in node-ID order)."""

@@ -994,6 +994,12 @@ class CyclicController:
         received, expected = self._received, self._expected
         if self.lockstep:
             before = received.copy()
+            if ahead and isinstance(self._pacer, _Lockstep) and self._pacer.start_us is not None:
+                # Until the next period only the RxPDOs of step 5, which the drives only latch: the simulation may
+                # run on to it in the SYNC's run (LockstepNetwork.look_ahead), the host's times as without.
+                look_ahead = getattr(self.network, "look_ahead", None)
+                if look_ahead is not None:
+                    look_ahead(self._pacer.start_us + (k + 1) * self.period_us)
             self.network.sync.transmit()  # the TxPDOs have arrived when it returns, or not at all
             missing = sum(map(operator.le, expected(received), expected(before)))
         else:
@@ -1152,9 +1158,10 @@ class CyclicController:
             Number of cycles.
         progress : callable, optional
             Called as ``progress(done, total)`` after each cycle. In lockstep without it, a cycle's wait for the next
-            (:meth:`step`'s last step) runs in the same call as its RxPDOs (``LockstepNetwork.deferred(until_us)``):
-            the same ticks and records; with it, each cycle stops after its RxPDOs as :meth:`step` does, so that
-            the callback sees the simulation there.
+            (:meth:`step`'s last step) runs in the same call as its RxPDOs (``LockstepNetwork.deferred(until_us)``),
+            and with the ideal medium in its SYNC's (``LockstepNetwork.look_ahead``: only the RxPDOs follow, which
+            the drives only latch): the same ticks and records; with it, each cycle stops after its RxPDOs as
+            :meth:`step` does, so that the callback sees the simulation there.
 
         Returns
         -------
@@ -1182,6 +1189,9 @@ class CyclicController:
                 rows.append(self._cycle(ahead and row + 1 < total))
             except BaseException:  # Ctrl-C included: the drives must not keep the last set value
                 self.record = rows.record()
+                end_look_ahead = getattr(self.network, "end_look_ahead", None)
+                if end_look_ahead is not None:  # a cycle that failed inside its look-ahead window: the SYNC below
+                    end_look_ahead()
                 self._safe_stop()
                 raise
             if progress is not None:

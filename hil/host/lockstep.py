@@ -21,6 +21,11 @@ How long "until the drives have answered" is depends on the scheduler's medium:
   has not passed yet. If the bus does not settle within ``settle_limit_us`` (a drive transmitting at
   every tick, say) it raises :class:`LockstepSettleError`.
 
+A host that knows it will send, until a time ahead, only frames the drives merely latch (a cyclic loop's
+synchronous RxPDOs after its SYNC) may say so with :meth:`LockstepNetwork.look_ahead`: with the ideal medium the
+simulation then runs on to that time in the next send's run (one stretch of quiet ticks where there were several),
+while the host's clock, its frames and the frames it is handed keep the times and the order they have without.
+
 Use it exactly like a canopen Network (``add_node``, ``RemoteNode``, ``BaseNode402``,
 ``node.sdo[...]``, ``node.tpdo``, ``network.sync.transmit()``), and call :meth:`run_for` to
 let simulated time pass between commands. Do not start canopen's periodic services
@@ -30,6 +35,7 @@ let simulated time pass between commands. Do not start canopen's periodic servic
 from __future__ import annotations
 
 import contextlib
+from collections import deque
 from collections.abc import Callable
 
 import canopen
@@ -39,7 +45,7 @@ from epos.frames import CanFrame, new_frame
 from ..log_limit import DEFAULT_LOG_LIMIT, check_log_limit, log_capacity
 from ..scheduler import Scheduler, check_whole_ticks
 
-__all__ = ["DEFAULT_SETTLE_LIMIT_US", "LockstepNetwork", "LockstepSettleError"]
+__all__ = ["DEFAULT_SETTLE_LIMIT_US", "LockstepLookAheadError", "LockstepNetwork", "LockstepSettleError"]
 
 #: Simulated time a send may take on a timed medium before :class:`LockstepSettleError` (100 ms: some
 #: 200 SDO round trips at 1 Mbit/s).
@@ -48,6 +54,11 @@ DEFAULT_SETTLE_LIMIT_US = 100_000
 
 class LockstepSettleError(RuntimeError):
     """The timed medium did not empty within the settle limit after a frame was sent."""
+
+
+class LockstepLookAheadError(RuntimeError):
+    """Inside a look-ahead window (:meth:`LockstepNetwork.look_ahead`) the host sent a frame that some drive would
+    do more with than latch it: the simulation has run past the time it was sent at."""
 
 
 class LockstepNetwork(canopen.Network):
@@ -120,14 +131,24 @@ class LockstepNetwork(canopen.Network):
         self._deferred: list[CanFrame] | None = None
         self._deferred_until_us: int | None = None
         self._deferral = _Deferral(self)
+        # The look-ahead window (look_ahead): the time promised (armed, for the next send), the window's end while
+        # one is open (None: none, and now_us is the scheduler's), the host's own time then, and the drives' frames
+        # stamped at or after it, held until the host's time has passed them.
+        self._ahead_until_us: int | None = None
+        self._window_until_us: int | None = None
+        self._host_us = 0
+        self._held: deque[CanFrame] = deque()
         scheduler.sink = self._deliver
         if self._timed:
             scheduler.monitor = self._on_bus
 
     @property
     def now_us(self) -> int:
-        """Simulation time: the scheduler's ``now_us``."""
-        return self.scheduler.now_us
+        """The host's time: the scheduler's ``now_us``; inside a look-ahead window (:meth:`look_ahead`) the time it
+        would have without, where the scheduler may be further on."""
+        if self._window_until_us is None:
+            return self.scheduler.now_us
+        return self._host_us
 
     @property
     def log_limit(self) -> int | None:
@@ -135,30 +156,172 @@ class LockstepNetwork(canopen.Network):
         return self._log_limit
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:  # type: ignore[override]
-        """Put a frame on the bus and run the simulation until the drives have answered."""
+        """Put a frame on the bus and run the simulation until the drives have answered.
+
+        Raises
+        ------
+        LockstepLookAheadError
+            Inside a look-ahead window (:meth:`look_ahead`), for a frame some drive would not only latch: the frame
+            is not sent, and the window is closed (:meth:`end_look_ahead`).
+        """
         scheduler = self.scheduler
-        now_us = scheduler.now_us
+        window = self._window_until_us
+        now_us = scheduler.now_us if window is None else self._host_us
         frame = new_frame(int(can_id), bytes(data), bool(remote), False, None, now_us, False)
+        if window is not None and not scheduler.latched_only(frame):
+            self._broken_promise(frame)
         sent = self.sent
         sent.append(frame)
         if len(sent) > self._log_capacity:
             self.sent_dropped += self._trim(sent)
         deferred = self._deferred
         if deferred is not None:
+            self._ahead_until_us = None  # a promise for a plain send only
             if not self._timed:
                 for tap in self.taps:
                     tap(frame)
-            scheduler.inject(frame)
+            if window is not None and now_us < scheduler.now_us:
+                scheduler.deliver_now(frame)
+            else:
+                scheduler.inject(frame)
             deferred.append(frame)
             return
         if not self._timed:
             for tap in self.taps:
                 tap(frame)
-            scheduler.inject(frame)
-            scheduler.run_until(now_us + self.response_time_us)  # a whole number of ticks (checked)
+            if window is None:
+                scheduler.inject(frame)
+                ahead_us = self._ahead_until_us
+                if ahead_us is None:
+                    scheduler.run_until(now_us + self.response_time_us)  # a whole number of ticks (checked)
+                else:
+                    self._ahead_until_us = None
+                    self._open_window(now_us + self.response_time_us, ahead_us)
+                return
+            if now_us < scheduler.now_us:
+                scheduler.deliver_now(frame)
+            else:
+                scheduler.inject(frame)
+            self._run_to(now_us + self.response_time_us)
             return
         scheduler.inject(frame)
         self._settle(frame)
+
+    def look_ahead(self, until_us: int) -> None:
+        """Promise that from the next frame sent until ``until_us`` the host sends only frames the drives only latch.
+
+        A cyclic host that sends its SYNC and then, until the next period, only synchronous RxPDOs (which the next
+        SYNC applies) says so before its SYNC. With the ideal medium the next send (not one in a :meth:`deferred`
+        block) then opens a look-ahead window up to ``until_us``: its run goes on past ``response_time_us``, as far
+        as ``until_us`` (a co-simulation's quiet ticks in one stretch where there were several), while the host
+        stays where it would be. Inside the window:
+
+        - :attr:`now_us` is the host's time, as without the window (``response_time_us`` after the send, and on as
+          the host sends or waits); the frames it sends are stamped with it in :attr:`sent` and go to :attr:`taps`
+          when sent, as without;
+        - each frame the host sends must be one every drive only latches (:meth:`epos.EposDrive.latches_only`, asked
+          when it is sent); it reaches them at once (:meth:`hil.scheduler.Scheduler.deliver_now`), and they take it
+          in at their next tick, which is as good as at its own;
+        - the frames the drives make at or after the host's time are held, and handed over (:attr:`received`,
+          :attr:`taps`, canopen) once the host's time has passed them, in order: where and when they would be
+          without the window. The run ahead stops after the first tick that makes such frames, and goes on when
+          the host catches up (so that a drive's frame reaches the others after the host's frames, as without).
+
+        The window closes when the host's time reaches ``until_us`` (:meth:`run_until`, :meth:`run_for`, the end of
+        a :meth:`deferred` block with ``until_us``, a send's run), and at :meth:`end_look_ahead`. The same ticks,
+        frames, stamps and order as without the window.
+
+        With a timed medium, a scheduler ``monitor``, drives that cannot say what they only latch, or ``until_us``
+        no later than the send's own run, the promise changes nothing. It lapses unused if the next thing is not a
+        plain send (a deferred send, a run).
+
+        Parameters
+        ----------
+        until_us : int
+            The end of the window: a whole number of ticks, not before :attr:`now_us` (a cyclic loop's next period).
+
+        Raises
+        ------
+        ValueError
+            If ``until_us`` is not a whole number of ticks or lies before :attr:`now_us`.
+        RuntimeError
+            If a window is open already, or inside a :meth:`deferred` block.
+        """
+        until = check_whole_ticks("until_us", until_us, self.scheduler.tick_us)
+        if self._window_until_us is not None:
+            raise RuntimeError(f"a look-ahead window up to {self._window_until_us} us is open already")
+        if self._deferred is not None:
+            raise RuntimeError("look_ahead inside a deferred block: the promise is for the next plain send")
+        if until < self.now_us:
+            raise ValueError(f"until_us = {until} us lies before now_us = {self.now_us} us")
+        if not self._timed:
+            self._ahead_until_us = until
+
+    def end_look_ahead(self) -> None:
+        """Close the look-ahead window now, if one is open (after an error, say): the frames held are handed over and
+        :attr:`now_us` catches up with the simulation (the scheduler's, which may be further on). A promise not
+        used yet lapses."""
+        self._ahead_until_us = None
+        if self._window_until_us is not None:
+            self._close_window()
+
+    def _open_window(self, host_us: int, until_us: int) -> None:
+        """The run of the send that opens a look-ahead window: the host is at ``host_us`` after it."""
+        scheduler = self.scheduler
+        if until_us <= host_us or scheduler.monitor is not None or not scheduler.tells_latches:
+            scheduler.run_until(host_us)  # nothing to look ahead for, or no way to
+            return
+        self._host_us = host_us
+        self._window_until_us = until_us
+        scheduler.run_ahead(until_us, host_us)
+
+    def _run_to(self, t_us: int) -> None:
+        """Bring the host to ``t_us`` (not before :attr:`now_us`): run the simulation there, or, inside a look-ahead
+        window, as far as the window allows, and hand over the held frames the host's time has passed."""
+        window = self._window_until_us
+        scheduler = self.scheduler
+        if window is None:
+            scheduler.run_until(t_us)
+            return
+        if t_us >= window:
+            self._close_window()
+            if t_us > scheduler.now_us:
+                scheduler.run_until(t_us)
+            return
+        self._release(t_us)
+        self._host_us = t_us
+        if scheduler.now_us < t_us:  # the run ahead stopped at frames: on, with those after t_us held
+            scheduler.run_ahead(window, t_us)
+
+    def _release(self, t_us: int) -> None:
+        """Hand over the held frames stamped before ``t_us``, in order, each at its own time (as the host is then)."""
+        held = self._held
+        while held and held[0].timestamp_us < t_us:
+            frame = held.popleft()
+            self._host_us = frame.timestamp_us
+            self._hand_over(frame)
+
+    def _close_window(self) -> None:
+        # Every held frame, in order (all stamped before the scheduler's time); a frame sent while they are handed
+        # over (from a canopen callback) is judged by the window still.
+        held = self._held
+        while held:
+            frame = held.popleft()
+            self._host_us = frame.timestamp_us
+            self._hand_over(frame)
+        self._window_until_us = None
+
+    def _broken_promise(self, frame: CanFrame) -> None:
+        until_us = self._window_until_us
+        host_us = self._host_us
+        ahead_us = self.scheduler.now_us
+        self._close_window()
+        raise LockstepLookAheadError(
+            f"the host sent {frame.can_id:03X} at t = {host_us} us inside a look-ahead window up to {until_us} us "
+            "(LockstepNetwork.look_ahead), but some drive would do more with it than latch it; the simulation had "
+            f"run on to {ahead_us} us already. The frame was not sent; the window is closed (now_us = "
+            f"{self.scheduler.now_us} us)."
+        )
 
     def deferred(self, until_us: int | None = None) -> contextlib.AbstractContextManager[None]:
         """Queue the frames sent in the block at the current instant, then run once for all of them.
@@ -194,8 +357,8 @@ class LockstepNetwork(canopen.Network):
         frames, self._deferred = self._deferred, None
         until_us, self._deferred_until_us = self._deferred_until_us, None
         if not run or not frames:
-            if run and until_us is not None and until_us > self.scheduler.now_us:
-                self.scheduler.run_until(until_us)
+            if run and until_us is not None and until_us > self.now_us:
+                self._run_to(until_us)
             return
         scheduler = self.scheduler
         if self._timed:
@@ -203,8 +366,8 @@ class LockstepNetwork(canopen.Network):
             if until_us is not None and until_us > scheduler.now_us:
                 scheduler.run_until(until_us)
         else:
-            target = scheduler.now_us + self.response_time_us
-            scheduler.run_until(target if until_us is None or until_us < target else until_us)
+            target = self.now_us + self.response_time_us
+            self._run_to(target if until_us is None or until_us < target else until_us)
 
     def _settle(self, frame: CanFrame) -> None:
         scheduler = self.scheduler
@@ -246,6 +409,12 @@ class LockstepNetwork(canopen.Network):
         return excess
 
     def _deliver(self, frame: CanFrame) -> None:
+        if self._window_until_us is not None and frame.timestamp_us >= self._host_us:
+            self._held.append(frame)  # made after the host's time: handed over when the host has passed it
+            return
+        self._hand_over(frame)
+
+    def _hand_over(self, frame: CanFrame) -> None:
         received = self.received
         received.append(frame)
         if len(received) > self._log_capacity:
@@ -257,11 +426,22 @@ class LockstepNetwork(canopen.Network):
 
     def run_for(self, duration_us: int) -> None:
         """Let simulated time pass (the drives run, their frames reach the host)."""
-        self.scheduler.run_for(duration_us)
+        self._ahead_until_us = None
+        if self._window_until_us is None:
+            self.scheduler.run_for(duration_us)
+        else:
+            self._run_to(self._host_us + check_whole_ticks("duration_us", duration_us, self.scheduler.tick_us))
 
     def run_until(self, t_us: int) -> None:
         """Run the simulation until ``now_us == t_us``."""
-        self.scheduler.run_until(t_us)
+        self._ahead_until_us = None
+        if self._window_until_us is None:
+            self.scheduler.run_until(t_us)
+            return
+        target = check_whole_ticks("t_us", t_us, self.scheduler.tick_us)
+        if target < self._host_us:
+            raise ValueError(f"t_us = {target} us lies before now_us = {self._host_us} us")
+        self._run_to(target)
 
 
 class _Deferral:

@@ -565,12 +565,18 @@ def test_run_goes_on_to_the_next_cycle_in_one_run_and_records_what_step_records(
     stepped, stepped_cosim = _platform_run()
     calls: list[int] = []
     inner = ran.network.scheduler.run_until
+    inner_ahead = ran.network.scheduler.run_ahead
 
     def counted(t_us: int) -> None:
         calls.append(t_us)
         inner(t_us)
 
+    def counted_ahead(t_us: int, hold_from_us: int) -> None:
+        calls.append(t_us)
+        inner_ahead(t_us, hold_from_us)
+
     ran.network.scheduler.run_until = counted  # type: ignore[method-assign]
+    ran.network.scheduler.run_ahead = counted_ahead  # type: ignore[method-assign]
     record = ran.run(cycles=40)
     stepped.start()
     samples = [stepped.step() for _ in range(40)]
@@ -581,8 +587,9 @@ def test_run_goes_on_to_the_next_cycle_in_one_run_and_records_what_step_records(
     a, b = ran_cosim.history(), stepped_cosim.history()
     assert a.q.tobytes() == b.q.tobytes() and a.motor_torque_nm.tobytes() == b.motor_torque_nm.tobytes()
     assert ran.network.now_us == stepped.network.now_us  # the last cycle stops where step() stops
-    # Per cycle: the SYNC's run, then one run on to the next cycle's start (the last cycle: the response time only).
-    # A loop of step() runs three times a cycle but the first: the SYNC, the response time, the wait.
-    assert len(calls) == 2 * 40
+    # Per cycle but the last: one run, the SYNC's, on to the next cycle's start (LockstepNetwork.look_ahead); the
+    # last: the SYNC's and the RxPDOs' response time. A loop of step() runs three times a cycle but the first: the
+    # SYNC, the response time, the wait.
+    assert len(calls) == 39 + 2
     ran.network.disconnect()
     stepped.network.disconnect()
