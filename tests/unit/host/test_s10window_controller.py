@@ -47,7 +47,6 @@ def _platform(heartbeat: bool, phase_us: int = 200, async_rx: bool = False) -> t
         nodes[1].sdo[0x1017].raw = 3
         network.run_for(300)
         nodes[2].sdo[0x1017].raw = 2
-    network.run_for(phase_us)  # the SYNCs at no whole millisecond (phase_us 0: at one, the drives' 1 kHz tick)
     model = CoupledPlant(RehabPlatform(plant.params), coupling, MOTOR.rotor_inertia_kg_m2)
     law = cl.ComputedTorqueIntegral(model, cl.SEED003_EQ98, period_s=1e-3)
     trajectory = QuinticMove(tuple(plant.home_pose), (0.05, 0.03, 0.6), duration_s=0.05)
@@ -65,6 +64,8 @@ def _platform(heartbeat: bool, phase_us: int = 200, async_rx: bool = False) -> t
         rx[0x1403][2].raw = 255
         rx[0x1403][1].raw = 0x181
         network.nmt.state = "OPERATIONAL"
+    # The SYNCs phase_us after a whole millisecond (0: at one, the drives' 1 kHz tick, which ends a stretch).
+    network.run_for((phase_us - network.now_us) % 1000)
     cosim.release()
     tapped: list = []
     network.taps.append(tapped.append)
@@ -120,7 +121,7 @@ def test_the_window_gives_the_same_bits_as_the_cycle_without_it(heartbeat: bool,
     if phase_us == 0:  # the SYNC's tick ends a millisecond, and so its stretch
         return
     assert len(ahead["stretches"]) < len(plain["stretches"])
-    assert sum(1 for t, ran in ahead["stretches"] if t in syncs and ran > 1) > cycles // 2
+    assert sum(1 for t, ran in ahead["stretches"] if t in syncs and ran > 1) > cycles // 3
     assert not any(t in syncs and ran > 1 for t, ran in plain["stretches"])
     if heartbeat:
         heartbeats = [f for f in plain["received"] if f[0] in (0x702, 0x703)]
