@@ -211,3 +211,25 @@ def test_look_ahead_checks_its_time_and_does_nothing_on_a_timed_medium() -> None
         ideal.look_ahead(500)
     with pytest.raises(ValueError, match="whole number"):
         ideal.look_ahead(1050)
+
+
+def test_the_run_ahead_stops_after_a_drives_frame_and_goes_on_when_the_host_catches_up() -> None:
+    # A drive's frame in the middle of the window (a heartbeat): the run ahead stops after its tick, so that it reaches
+    # the other drives after the host's RxPDOs (which they are handed late), and the rest runs when the window ends.
+    controller, cosim, _ = _platform(True)
+    network = controller.network
+    scheduler = network.scheduler
+    runs: list[tuple[int, int, int]] = []
+    inner = scheduler.run_ahead
+
+    def counted(t_us: int, hold_from_us: int) -> None:
+        inner(t_us, hold_from_us)
+        runs.append((t_us, hold_from_us, scheduler.now_us))
+
+    scheduler.run_ahead = counted  # type: ignore[method-assign]
+    sent_from = len(network.received)
+    controller.run(cycles=30)
+    made = {f.timestamp_us for f in network.received[sent_from:] if f.can_id in (0x702, 0x703)}
+    early = [(t, hold, now) for t, hold, now in runs if now < t]
+    assert early and all(now - scheduler.tick_us in made and now - scheduler.tick_us >= hold for _, hold, now in early)
+    assert all(now == t for t, _, now in runs if now - scheduler.tick_us not in made)
