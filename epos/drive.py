@@ -1049,6 +1049,12 @@ class EposDrive:
             self._dispatched = []
         return out
 
+    def looked_at_ids(self) -> frozenset[int]:
+        """The identifiers this drive does more with than count a frame as ignored, in its present state (the fixed
+        NMT, error-control and SDO ones, the SYNC's, its PDOs'): :meth:`latches_only` is true for a frame on any other.
+        """
+        return self._wanted_ids()[1]
+
     def latches_only(self, frame: CanFrame) -> bool:
         """Whether taking ``frame`` in would only count it as ignored or latch it for the next SYNC.
 

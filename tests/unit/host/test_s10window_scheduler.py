@@ -76,3 +76,19 @@ def test_deliver_now_run_ahead_and_latched_only_check_their_arguments() -> None:
         timed.run_ahead(1000, 100)
     with pytest.raises(ValueError, match="ideal medium"):
         timed.deliver_now(CanFrame(0x7FF, b"", timestamp_us=0))
+
+
+@pytest.mark.parametrize("async_rx", [False, True])
+def test_latched_only_asks_the_drives_what_latches_only_answers(async_rx: bool) -> None:
+    # Its short cut (latches_only only for the identifiers a drive looks at) answers what asking every drive does.
+    controller, cosim, _ = _platform(False, async_rx=async_rx)
+    scheduler = controller.network.scheduler
+    drives = cosim.drives
+    for can_id in range(0x800):
+        for data in (b"", bytes(2), bytes(8)):
+            for rtr in (False, True):
+                frame = CanFrame(can_id, data, rtr=rtr)
+                assert scheduler.latched_only(frame) == all(d.latches_only(frame) for d in drives), frame
+    for drive in drives:
+        for can_id in set(range(0x800)) - drive.looked_at_ids():
+            assert drive.latches_only(CanFrame(can_id, bytes(8)))
