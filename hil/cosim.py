@@ -856,8 +856,8 @@ class CoSimulation:
         # the row object changes); and the plan they belong to.
         self._quiet_drives: tuple[tuple[Callable[..., Any], Callable[..., Any], int, memoryview], ...] = ()
         self._quiet_drives_plan: tuple[Any, ...] | None = None
-        # With it: each drive, its node ID and its latches_only (past_made's check, _made_latched).
-        self._quiet_latches: tuple[tuple[Any, int, Callable[[CanFrame], bool]], ...] = ()
+        # With it: each drive, its node ID, its latches_only and looked_at_ids (past_made's check, _made_latched).
+        self._quiet_latches: tuple[tuple[Any, int, Callable[[CanFrame], bool], Callable[[], Any]], ...] = ()
         # Built (and compiled, or loaded from numba's cache) now, not at the first quiet tick: a real-time run
         # must not stall there.
         self._quiet_plan: tuple[Any, ...] | tuple[()] | None = self._make_quiet_plan()
@@ -1114,7 +1114,7 @@ class CoSimulation:
         self._record_quiet_rows(now_us, ran)
         if made_first and ran > 1:  # the first tick's frames, apart from the last tick's (end_quiet_ticks)
             first = self.first_tick_frames
-            for drive, node_id, _ in self._quiet_latches:
+            for drive, node_id, _, _ in self._quiet_latches:
                 for frame in drive.take_made_at_intake():
                     first.append((node_id, frame))
         made = self.last_tick_frames
@@ -1139,23 +1139,25 @@ class CoSimulation:
         )
         self._quiet_drives_plan = plan
         self._quiet_latches = tuple(
-            (drive, drive.node_id, drive.latches_only) for drive in self.drives  # type: ignore[attr-defined]
+            (drive, drive.node_id, drive.latches_only, drive.looked_at_ids)  # type: ignore[attr-defined]
+            for drive in self.drives
         )
 
     def _made_latched(self) -> tuple[bool, bool]:
         """Whether the drives' intake at a stretch's first tick made frames, and whether every other drive only
-        latches each of them (:meth:`run_quiet_ticks`, ``past_made``)."""
+        latches each of them (:meth:`run_quiet_ticks`, ``past_made``): asked only for the identifiers it looks at."""
         checks = self._quiet_latches
-        made_any = False
-        for drive, node_id, _ in checks:
-            made = drive.made_at_intake
-            if made:
-                made_any = True
-                for frame in made:
-                    for other, other_id, latches_only in checks:
-                        if other_id != node_id and not latches_only(frame):
+        made = [(node_id, frames) for drive, node_id, _, _ in checks if (frames := drive.made_at_intake)]
+        if not made:
+            return False, True
+        for _, other_id, latches_only, looked_at_ids in checks:
+            wanted = looked_at_ids()
+            for node_id, frames in made:
+                if node_id != other_id:
+                    for frame in frames:
+                        if frame.can_id in wanted and not latches_only(frame):
                             return True, False
-        return made_any, True
+        return True, True
 
     def _take_state(self) -> None:
         """Take the state a quiet stretch left in its arrays (:attr:`_held`) back into the lists the ticks use.

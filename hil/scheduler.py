@@ -316,6 +316,11 @@ class Scheduler:
         self._latch_checks: tuple[Callable[[CanFrame], bool], ...] | None = (
             tuple(checks) if all(callable(check) for check in checks) else None  # type: ignore[arg-type]
         )
+        # And each drive's looked_at_ids, if all have one (latched_only asks latches_only only for those identifiers).
+        looked = [getattr(getattr(drive, "drive", drive), "looked_at_ids", None) for drive in self.drives]
+        self._looked_at: tuple[Callable[[], Any], ...] | None = (
+            tuple(looked) if self._latch_checks is not None and all(callable(f) for f in looked) else None  # type: ignore[arg-type]
+        )
         # A timed medium's recipients per sender, taken once: (node ID, receive, latches_only) of every drive but
         # the sender (by node ID), or of every drive (a frame from outside, an error frame: _timed_everyone).
         everyone = tuple(zip(self._node_ids, self._receivers, checks))
@@ -563,7 +568,14 @@ class Scheduler:
         checks = self._latch_checks
         if checks is None:
             return None
-        return all(check(frame) for check in checks)
+        looked = self._looked_at
+        if looked is None:
+            return all(check(frame) for check in checks)
+        can_id = frame.can_id
+        for check, looked_at_ids in zip(checks, looked):
+            if can_id in looked_at_ids() and not check(frame):  # a frame on no identifier looked at: only counted
+                return False
+        return True
 
     def deliver_now(self, frame: CanFrame) -> None:
         """Hand a frame from outside to every drive at once, stamped as it is (ideal medium).
