@@ -1053,6 +1053,9 @@ class EposDrive:
         """The identifiers this drive does more with than count a frame as ignored, in its present state (the fixed
         NMT, error-control and SDO ones, the SYNC's, its PDOs'): :meth:`latches_only` is true for a frame on any other.
         """
+        cached = self._wanted  # _wanted_ids's own look, without its call while the store and the PDOs stay as they were
+        if cached[0] == self.store.revision and cached[1] is self.pdo.can_ids:
+            return cached[2][1]
         return self._wanted_ids()[1]
 
     def latches_only(self, frame: CanFrame) -> bool:

@@ -366,7 +366,7 @@ class LockstepNetwork(canopen.Network):
             if until_us is not None and until_us > scheduler.now_us:
                 scheduler.run_until(until_us)
         else:
-            target = self.now_us + self.response_time_us
+            target = (scheduler.now_us if self._window_until_us is None else self._host_us) + self.response_time_us
             self._run_to(target if until_us is None or until_us < target else until_us)
 
     def _settle(self, frame: CanFrame) -> None:
@@ -409,12 +409,22 @@ class LockstepNetwork(canopen.Network):
         return excess
 
     def _deliver(self, frame: CanFrame) -> None:
+        """The scheduler's sink: a drive's frame to the host (:meth:`_hand_over`, written out: one call less a frame),
+        or, inside a look-ahead window, held if it was made at or after the host's time."""
         if self._window_until_us is not None and frame.timestamp_us >= self._host_us:
             self._held.append(frame)  # made after the host's time: handed over when the host has passed it
             return
-        self._hand_over(frame)
+        received = self.received
+        received.append(frame)
+        if len(received) > self._log_capacity:
+            self.received_dropped += self._trim(received)
+        if not self._timed:
+            for tap in self.taps:
+                tap(frame)
+        self.notify(frame.can_id, bytearray(frame.data), frame.timestamp_us * 1e-6)
 
     def _hand_over(self, frame: CanFrame) -> None:
+        """A drive's frame to the host: :attr:`received`, :attr:`taps` (ideal medium), canopen."""
         received = self.received
         received.append(frame)
         if len(received) > self._log_capacity:
