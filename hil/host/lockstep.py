@@ -221,7 +221,8 @@ class LockstepNetwork(canopen.Network):
           when sent, as without;
         - each frame the host sends must be one every drive only latches (:meth:`epos.EposDrive.latches_only`, asked
           when it is sent); it reaches them at once (:meth:`hil.scheduler.Scheduler.deliver_now`), and they take it
-          in at their next tick, which is as good as at its own;
+          in at their next tick, which is as good as at its own (only what a drive object holds, its count of
+          ignored frames and its latched RxPDOs, read straight from it, shows the frame later);
         - the frames the drives make at or after the host's time are held, and handed over (:attr:`received`,
           :attr:`taps`, canopen) once the host's time has passed them, in order: where and when they would be
           without the window. The run ahead stops after the first tick that makes such frames, and goes on when

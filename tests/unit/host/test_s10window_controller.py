@@ -233,3 +233,52 @@ def test_the_run_ahead_stops_after_a_drives_frame_and_goes_on_when_the_host_catc
     early = [(t, hold, now) for t, hold, now in runs if now < t]
     assert early and all(now - scheduler.tick_us in made and now - scheduler.tick_us >= hold for _, hold, now in early)
     assert all(now == t for t, _, now in runs if now - scheduler.tick_us not in made)
+
+
+def _manual_cycles(window: bool, waits_us: tuple[int, ...]) -> dict:
+    # Cycles written out: SYNC, a wait inside the period (run_for, run_until), the RxPDOs one by one, then on to
+    # the next period, with the promise or without.
+    controller, cosim, tapped = _platform(True)
+    network = controller.network
+    controller.start()
+    sent_from, received_from = len(network.sent), len(network.received)
+    times: list[int] = []
+    for k in range(24):
+        start = network.now_us
+        if window:
+            network.look_ahead(start + 1000)
+        network.sync.transmit()
+        times.append(network.now_us)
+        wait = waits_us[k % len(waits_us)]
+        if wait:
+            network.run_for(wait)
+            times.append(network.now_us)
+        for j, drive in enumerate(controller._pdos):
+            drive.send(10 * k + j)  # one send each: its response time inside the window
+            times.append(network.now_us)
+        if k % 2:
+            network.run_until(start + 1000)
+        else:
+            with network.deferred(start + 1000):
+                pass
+        times.append(network.now_us)
+    # The drives take the frames handed to them late in at their next tick (until then their count of ignored
+    # frames lags): one more.
+    network.run_for(100)
+    history = cosim.history()
+    return {
+        "sent": _frames(network.sent[sent_from:]),
+        "received": _frames(network.received[received_from:]),
+        "tapped": _frames(tapped),
+        "history": (history.q.tobytes(), history.motor_torque_nm.tobytes()),
+        "times": times,
+        "ignored": [d.frames_ignored for d in cosim.drives],
+    }
+
+
+def test_waits_and_single_sends_inside_the_window_keep_the_hosts_times_and_the_frames_order() -> None:
+    waits = (0, 300, 500, 100)
+    ahead = _manual_cycles(True, waits)
+    plain = _manual_cycles(False, waits)
+    for key in ("sent", "received", "tapped", "history", "times", "ignored"):
+        assert ahead[key] == plain[key], key
