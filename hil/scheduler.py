@@ -318,9 +318,8 @@ class Scheduler:
         )
         # And each drive's looked_at_ids, if all have one (latched_only asks latches_only only for those identifiers).
         looked = [getattr(getattr(drive, "drive", drive), "looked_at_ids", None) for drive in self.drives]
-        self._looked_at: tuple[Callable[[], Any], ...] | None = (
-            tuple(looked) if self._latch_checks is not None and all(callable(f) for f in looked) else None  # type: ignore[arg-type]
-        )
+        known = self._latch_checks is not None and all(callable(f) for f in looked)
+        self._looked_at: tuple[Callable[[], Any], ...] | None = tuple(looked) if known else None  # type: ignore[arg-type]
         # A timed medium's recipients per sender, taken once: (node ID, receive, latches_only) of every drive but
         # the sender (by node ID), or of every drive (a frame from outside, an error frame: _timed_everyone).
         everyone = tuple(zip(self._node_ids, self._receivers, checks))
@@ -516,7 +515,9 @@ class Scheduler:
             if wait_ready is not None:
                 wait_ready()
         while self._now_us < target:
-            if quiet and self.run_quiet((target - self._now_us) // self.tick_us, through_deliveries=True, past_made=True):
+            if quiet and self.run_quiet(
+                (target - self._now_us) // self.tick_us, through_deliveries=True, past_made=True
+            ):
                 continue
             self.step()
 

@@ -26,7 +26,9 @@ from plant.rehab_platform import RehabPlatform
 MOTOR = MotorParameters.maxon_148867()
 
 
-def _platform(heartbeat: bool, phase_us: int = 200, async_rx: bool = False) -> tuple[CyclicController, CoSimulation, list]:
+def _platform(
+    heartbeat: bool, phase_us: int = 200, async_rx: bool = False
+) -> tuple[CyclicController, CoSimulation, list]:
     plant = RehabPlatform()
     coupling = seed003_coupling()
     drives = [EposDrive(n) for n in (1, 2, 3)]
