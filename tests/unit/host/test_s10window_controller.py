@@ -33,6 +33,7 @@ def _platform(
     coupling = seed003_coupling()
     drives = [EposDrive(n) for n in (1, 2, 3)]
     cosim = CoSimulation(drives, coupling, plant, q0=plant.home_configuration(), clamped=True, record=True)
+    cosim.quiet_ticks = True  # quiet stretches also with EPOS_HIL_NO_JIT (the Python kernel): the window's case
     network = LockstepNetwork(cosim.make_scheduler())
     network.run_for(100)
     nodes = []
