@@ -1058,6 +1058,13 @@ class EposDrive:
             return cached[2][1]
         return self._wanted_ids()[1]
 
+    def latch_state(self) -> tuple[object, object]:
+        """What :meth:`latches_only` answers from besides the frame, as objects replaced when they change: the SYNC's
+        and the looked-at identifiers (a new tuple when the SYNC COB-ID or the PDO configuration changes, whose
+        lookups the PDO service rebuilds with it) and the NMT state. While both are the same objects, the same frame
+        (identifier, length, flags) gets the same answer."""
+        return self._wanted_ids(), self.nmt.state
+
     def latches_only(self, frame: CanFrame) -> bool:
         """Whether taking ``frame`` in would only count it as ignored or latch it for the next SYNC.
 

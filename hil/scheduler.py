@@ -320,6 +320,14 @@ class Scheduler:
         looked = [getattr(getattr(drive, "drive", drive), "looked_at_ids", None) for drive in self.drives]
         known = self._latch_checks is not None and all(callable(f) for f in looked)
         self._looked_at: tuple[Callable[[], Any], ...] | None = tuple(looked) if known else None  # type: ignore[arg-type]
+        # And each drive's latch_state, if all have one: latched_only keeps its answers while the drives' states are the
+        # same objects, looked at once per tick count (_latch_memo: the tick count, the states, the answers by frame).
+        states = [getattr(getattr(drive, "drive", drive), "latch_state", None) for drive in self.drives]
+        known = known and all(callable(f) for f in states)
+        self._latch_states: tuple[Callable[[], tuple[object, object]], ...] | None = (
+            tuple(states) if known else None  # type: ignore[arg-type]
+        )
+        self._latch_memo: tuple[int, tuple[tuple[object, object], ...], dict[tuple[Any, ...], bool]] | None = None
         # A timed medium's recipients per sender, taken once: (node ID, receive, latches_only) of every drive but
         # the sender (by node ID), or of every drive (a frame from outside, an error frame: _timed_everyone).
         everyone = tuple(zip(self._node_ids, self._receivers, checks))
@@ -565,10 +573,38 @@ class Scheduler:
 
     def latched_only(self, frame: CanFrame) -> bool | None:
         """Whether every drive would only count or latch ``frame`` from outside (:meth:`epos.EposDrive.latches_only`,
-        in the drives' present state); ``None`` if a drive cannot say (it has no ``latches_only``)."""
+        in the drives' present state); ``None`` if a drive cannot say (it has no ``latches_only``).
+
+        The drives' state as the ticks left it: an answer is kept for frames of the same identifier, length and flags
+        while the drives' :meth:`~epos.EposDrive.latch_state` objects stay the same, looked at again after ticks ran
+        (what a drive only latches changes only in a tick: NMT, the PDO configuration, the SYNC COB-ID).
+        """
         checks = self._latch_checks
         if checks is None:
             return None
+        states = self._latch_states
+        if states is None:
+            return self._latched_by_all(frame)
+        memo = self._latch_memo
+        ticks = self._ticks
+        if memo is None or memo[0] != ticks:
+            now = tuple(state() for state in states)
+            if memo is None or any(a[0] is not b[0] or a[1] is not b[1] for a, b in zip(memo[1], now)):
+                memo = (ticks, now, {})
+            else:
+                memo = (ticks, memo[1], memo[2])
+            self._latch_memo = memo
+        key = (frame.can_id, len(frame.data), frame.rtr, frame.extended, frame.error)
+        answers = memo[2]
+        answer = answers.get(key)
+        if answer is None:
+            answer = answers[key] = self._latched_by_all(frame)
+        return answer
+
+    def _latched_by_all(self, frame: CanFrame) -> bool:
+        """:meth:`latched_only`'s answer, asked of every drive (latches_only only for the identifiers it looks at)."""
+        checks = self._latch_checks
+        assert checks is not None
         looked = self._looked_at
         if looked is None:
             return all(check(frame) for check in checks)
@@ -638,7 +674,7 @@ class Scheduler:
         go on past a first tick at which the frames delivered made the drives send frames (a SYNC's TxPDOs), when
         every other drive only latches them (:meth:`~hil.cosim.CoSimulation.run_quiet_ticks`). Those frames go to
         ``monitor`` and ``sink`` after the stretch, stamped with that first tick, before the stretch's last tick's,
-        and to the other drives then, stamped with the second tick (which they would have been delivered at).
+        and to the other drives then (they take them in at their next tick, as good as at the second).
 
         Returns
         -------
@@ -765,18 +801,16 @@ class Scheduler:
     def _send_first(self, group: Any, t_us: int) -> None:
         """Step (c) of a stretch's first tick at ``t_us``, after the stretch (``past_made``): the frames the drives'
         intake made there (the group's ``first_tick_frames``) to the monitor and the sink, and at once to the other
-        drives, stamped with the next tick (the stretch's last tick's frames follow as its own step c)."""
+        drives, which only count or latch them (the stretch's last tick's frames follow as its own step c)."""
         made = group.first_tick_frames
         group.first_tick_frames = []
         self._send_made(made, t_us)
         echo = self._echo
         self._echo = []
         others = self._others
-        next_us = t_us + self.tick_us
-        for sender, frame in echo:
-            stamped = restamped(frame, next_us)
+        for sender, frame in echo:  # (stamped with the first tick: they only count or latch them, at any stamp)
             for receive in others[sender]:
-                receive(stamped)
+                receive(frame)
 
     def _send_made(self, made: list[tuple[int, CanFrame]], t_us: int) -> None:
         """Step (c) for the frames ``(node_id, frame)`` the drives made at the tick at ``t_us`` (in node-ID order)."""

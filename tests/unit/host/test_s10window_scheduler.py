@@ -92,3 +92,27 @@ def test_latched_only_asks_the_drives_what_latches_only_answers(async_rx: bool) 
     for drive in drives:
         for can_id in set(range(0x800)) - drive.looked_at_ids():
             assert drive.latches_only(CanFrame(can_id, bytes(8)))
+
+
+def test_latched_only_looks_again_when_the_drives_state_changed() -> None:
+    # Its answers are kept while the drives' latch_state objects stay; NMT and the PDO configuration change them.
+    controller, cosim, _ = _platform(False)
+    network = controller.network
+    scheduler = network.scheduler
+    drives = cosim.drives
+    frames = [CanFrame(can_id, bytes(n)) for can_id in (0x080, 0x201, 0x202, 0x181, 0x601, 0x000) for n in (0, 2, 8)]
+
+    def agree() -> None:
+        for frame in frames:
+            assert scheduler.latched_only(frame) == all(d.latches_only(frame) for d in drives), frame
+
+    agree()
+    network.nmt.state = "PRE-OPERATIONAL"  # (its frame runs a tick)
+    agree()
+    rx = controller.nodes[1].sdo  # node 2's first RxPDO made asynchronous: 0x202 is more than a latch there now
+    rx[0x1400][2].raw = 255
+    agree()
+    network.nmt.state = "OPERATIONAL"
+    agree()
+    assert scheduler.latched_only(CanFrame(0x202, bytes(8))) is False
+    assert scheduler.latched_only(CanFrame(0x201, bytes(8))) is True
