@@ -841,7 +841,12 @@ class EposDrive:
     # -- quiet ticks, run elsewhere -------------------------------------------------------------
 
     def begin_quiet_ticks(
-        self, now_us: int, max_ticks: int, row: MutableSequence[float], through_ms: bool = False
+        self,
+        now_us: int,
+        max_ticks: int,
+        row: MutableSequence[float],
+        past_made: bool = False,
+        through_ms: bool = False,
     ) -> int:
         """How many ticks from ``now_us`` on are quiet for this drive, and its current loop's data in ``row``.
 
@@ -864,11 +869,6 @@ class EposDrive:
             The next tick's time (``next_deadline_us()``).
         max_ticks : int
             The most ticks the caller will run.
-        through_ms : bool, default False
-            The caller can run the 1 kHz tasks of a whole millisecond inside the stretch (:meth:`quiet_whole_ms`,
-            after the loop has run that tick and before the next): the stretch may then go past the next whole
-            millisecond, up to the one after it (included), when those tasks change nothing the rest of the
-            stretch reads (:meth:`_passes_whole_ms`: current mode running, or the power stage off).
         row : mutable sequence of float
             Its length selects the layout: :data:`QUIET_FIELDS` (:data:`QUIET_LAYOUT`) for an external shaft,
             :data:`FREE_QUIET_FIELDS` (:data:`FREE_QUIET_LAYOUT`) for the drive's own free shaft; a drive whose
@@ -878,11 +878,22 @@ class EposDrive:
             demand and the state columns every time. A writable, contiguous float64 buffer (a numpy row, or a
             ``memoryview`` of one, the cheapest) is written with one ``struct`` call per block of columns.
 
+        past_made : bool, default False
+            Whether the stretch may go on past a first tick whose intake made frames (see below): the caller checks
+            that every other node only latches them (:meth:`latches_only`), takes them with
+            :meth:`take_made_at_intake` after a stretch of more than one tick and delivers them after it.
+        through_ms : bool, default False
+            The caller can run the 1 kHz tasks of a whole millisecond inside the stretch (:meth:`quiet_whole_ms`,
+            after the loop has run that tick and before the next): the stretch may then go past the next whole
+            millisecond, up to the one after it (included), when those tasks change nothing the rest of the
+            stretch reads (:meth:`_passes_whole_ms`: current mode running, or the power stage off).
+
         The frames latched for the tick at ``now_us`` are taken in first, as the tick itself would take them in
         (the caller has delivered everything due at that tick); if they leave anything to do, the tick is not
         quiet and runs the ordinary way. The frames they make are that tick's first either way: the ordinary
         tick sends them first, :meth:`end_quiet_ticks` returns them first; the stretch is then one tick long (they
-        reach the other nodes at the next tick, delivered as usual).
+        reach the other nodes at the next tick, delivered as usual), unless ``past_made``
+        (:attr:`made_at_intake`).
 
         Returns
         -------
@@ -954,7 +965,7 @@ class EposDrive:
         ticks = -(-(horizon_us - now_us) // TICK_US)
         if ticks > max_ticks:
             ticks = max_ticks
-        if self._dispatched and ticks > 1:
+        if self._dispatched and ticks > 1 and not past_made:
             # Frames sent at this tick reach the other nodes at the next one, where they are delivered as usual.
             ticks = 1
         if ticks <= 0:
@@ -1044,6 +1055,37 @@ class EposDrive:
         self._quiet_key = key
         self._quiet_buffer = row if buffer else None
 
+    @property
+    def made_at_intake(self) -> list[CanFrame]:
+        """The frames the intake of :meth:`begin_quiet_ticks` made at the stretch's first tick (a SYNC's TxPDOs),
+        not handed over yet (usually empty); :meth:`end_quiet_ticks` returns them first. The list itself: read it,
+        do not change it."""
+        return self._dispatched
+
+    def take_made_at_intake(self) -> list[CanFrame]:
+        """Hand over :attr:`made_at_intake` (a stretch of more than one tick, ``past_made``): the caller sends them
+        as the first tick's, and :meth:`end_quiet_ticks` returns only the last tick's frames."""
+        out = self._dispatched
+        if out:
+            self._dispatched = []
+        return out
+
+    def looked_at_ids(self) -> frozenset[int]:
+        """The identifiers this drive does more with than count a frame as ignored, in its present state (the fixed
+        NMT, error-control and SDO ones, the SYNC's, its PDOs'): :meth:`latches_only` is true for a frame on any other.
+        """
+        cached = self._wanted  # _wanted_ids's own look, without its call while the store and the PDOs stay as they were
+        if cached[0] == self.store.revision and cached[1] is self.pdo.can_ids:
+            return cached[2][1]
+        return self._wanted_ids()[1]
+
+    def latch_state(self) -> tuple[object, object]:
+        """What :meth:`latches_only` answers from besides the frame, as objects replaced when they change: the SYNC's
+        and the looked-at identifiers (a new tuple when the SYNC COB-ID or the PDO configuration changes, whose
+        lookups the PDO service rebuilds with it) and the NMT state. While both are the same objects, the same frame
+        (identifier, length, flags) gets the same answer."""
+        return self._wanted_ids(), self.nmt.state
+
     def latches_only(self, frame: CanFrame) -> bool:
         """Whether taking ``frame`` in would only count it as ignored or latch it for the next SYNC.
 
@@ -1080,7 +1122,8 @@ class EposDrive:
         """Take back the state of ``ticks`` quiet ticks run from ``now_us`` on (:meth:`begin_quiet_ticks`).
 
         The result is the frames of the stretch's last tick, in the order that tick would send them: first those
-        that taking in the frames made (:meth:`begin_quiet_ticks`: a stretch of one tick then), then, if the tick
+        that taking in the frames made (:meth:`begin_quiet_ticks`: a stretch of one tick then, or a longer one whose
+        caller took them with :meth:`take_made_at_intake`), then, if the tick
         is at a whole millisecond, those of the rest of that tick, which runs here on the state taken back (as the
         tick's own steps 7-8 would: the 1 kHz tasks on the shaft after the tick, then the services); stamped with
         that tick's time. Usually ``[]``.
