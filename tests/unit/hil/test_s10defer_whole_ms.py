@@ -172,7 +172,7 @@ def test_a_stretch_past_a_millisecond_without_its_tasks_is_refused() -> None:
         pytest.skip("no quiet plan without the compiled loops")
     now = drive.next_deadline_us()
     assert now is not None and now % 1000 != 0
-    granted = drive.begin_quiet_ticks(now, 15, row, True)
+    granted = drive.begin_quiet_ticks(now, 15, row, through_ms=True)
     to_ms = -now % 1000 // 100 + 1
     assert granted > to_ms  # powered off and booted: the stretch may pass the millisecond
     with pytest.raises(RuntimeError, match="without that millisecond's 1 kHz tasks"):
@@ -191,7 +191,7 @@ def test_a_stretch_that_ends_at_the_millisecond_it_was_granted_to_pass_runs_its_
     now = drive.next_deadline_us()
     assert now is not None and now % 1000 != 0
     to_ms = -now % 1000 // 100 + 1
-    assert drive.begin_quiet_ticks(now, 15, row, True) > to_ms
+    assert drive.begin_quiet_ticks(now, 15, row, through_ms=True) > to_ms
     before = drive._slow_sample
     # No loop run: powered off at rest, the row's state is the drive's own (begin_quiet_ticks wrote it).
     drive.quiet_whole_ms(now + (to_ms - 1) * 100, row[QUIET_LAYOUT.index("angle_rad")])

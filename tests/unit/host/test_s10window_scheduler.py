@@ -32,6 +32,9 @@ def _sync_runs(split: bool, phase_us: int) -> dict:
         if split:  # the SYNC's tick on its own (a target one tick on), then the rest
             scheduler.run_until(start + 100)
         scheduler.run_until(start + 1000)
+    # One tick more: a stretch past the SYNC's tick hands its TxPDOs to the other drives after it, and the last
+    # cycle's are taken in (counted as ignored) at the next tick; split, at the SYNC's next tick already.
+    scheduler.run_until(scheduler.now_us + 100)
     history = cosim.history()
     return {
         "received": _frames(network.received[received_from:]),
