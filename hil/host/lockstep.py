@@ -4,9 +4,10 @@ canopen routes all outbound traffic through ``Network.send_message`` and all inb
 traffic through ``Network.notify`` (the seam its own SDO tests use). :class:`LockstepNetwork`
 overrides ``send_message`` to inject the frame into the :class:`hil.scheduler.Scheduler` and
 run the simulation until the drives have answered; frames the drives send meanwhile are handed to
-``notify`` stamped with simulation time. A blocking canopen call (an SDO upload, say) thus
-finds its answer already queued when it starts waiting, and the whole exchange happens in
-simulated time, deterministically.
+canopen as ``notify`` hands them (its subscribers, then its node scanner), stamped with simulation
+time. A blocking canopen call (an SDO upload, say) thus finds its answer already queued when it
+starts waiting, and the whole exchange happens in simulated time, deterministically. (The PDO maps
+of a node added here get a ``receive_condition`` that notifies only when a thread waits.)
 
 How long "until the drives have answered" is depends on the scheduler's medium:
 
@@ -34,9 +35,12 @@ let simulated time pass between commands. Do not start canopen's periodic servic
 
 from __future__ import annotations
 
+import _thread
 import contextlib
+import threading
 from collections import deque
 from collections.abc import Callable
+from typing import Any
 
 import canopen
 
@@ -59,6 +63,63 @@ class LockstepSettleError(RuntimeError):
 class LockstepLookAheadError(RuntimeError):
     """Inside a look-ahead window (:meth:`LockstepNetwork.look_ahead`) the host sent a frame that some drive would
     do more with than latch it: the simulation has run past the time it was sent at."""
+
+
+class _LockstepCondition(_thread.RLock):
+    """A PDO map's ``receive_condition`` on a lockstep network: a reentrant lock (``with`` enters it without a Python
+    call) with ``threading.Condition``'s ``wait``, ``wait_for``, ``notify`` and ``notify_all``, those of a
+    ``threading.Condition`` on this very lock; :meth:`notify_all` with no thread waiting only checks that the lock is
+    held (as ``Condition`` does) and returns.
+
+    canopen's ``PdoMap.on_message`` enters the condition and notifies at every frame it takes in; on a lockstep
+    network no thread usually waits (the frames arrive inside the host's own send). A thread that does wait
+    (``PdoMap.wait_for_reception`` on another thread) registers under the lock, so :meth:`notify_all` sees it and
+    wakes it as ``Condition`` does.
+    """
+
+    __slots__ = ("_condition",)
+
+    def __init__(self) -> None:
+        self._condition = threading.Condition(self)
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """``threading.Condition.wait``."""
+        return self._condition.wait(timeout)
+
+    def wait_for(self, predicate: Callable[[], Any], timeout: float | None = None) -> Any:
+        """``threading.Condition.wait_for``."""
+        return self._condition.wait_for(predicate, timeout)
+
+    def notify(self, n: int = 1) -> None:
+        """``threading.Condition.notify``."""
+        self._condition.notify(n)
+
+    def notify_all(self) -> None:
+        """``threading.Condition.notify_all``; without a waiter only its check that the lock is held."""
+        condition = self._condition
+        if condition._waiters:  # type: ignore[attr-defined]
+            condition.notify_all()
+        elif not self._is_owned():  # type: ignore[attr-defined]
+            raise RuntimeError("cannot notify on un-acquired lock")
+
+
+def _lockstep_conditions(node: object) -> None:
+    """Give the node's PDO maps a :class:`_LockstepCondition` where they have canopen's ``threading.Condition``,
+    unless a thread holds it or waits on it (taken on the node's way onto the network, before its maps can receive
+    anything here)."""
+    for name in ("tpdo", "rpdo"):
+        maps = getattr(getattr(node, name, None), "map", None)
+        if maps is None:
+            continue
+        for pdo_map in maps.values():
+            old = getattr(pdo_map, "receive_condition", None)
+            if type(old) is not threading.Condition or old._is_owned() or not old.acquire(False):  # type: ignore[attr-defined]
+                continue
+            try:
+                if not old._waiters:  # type: ignore[attr-defined]
+                    pdo_map.receive_condition = _LockstepCondition()
+            finally:
+                old.release()
 
 
 class LockstepNetwork(canopen.Network):
@@ -138,9 +199,16 @@ class LockstepNetwork(canopen.Network):
         self._window_until_us: int | None = None
         self._host_us = 0
         self._held: deque[CanFrame] = deque()
+        # _deliver and _hand_over call notify's subscribers and scanner themselves while notify is canopen's own.
+        self._notify_inline = type(self).notify is canopen.Network.notify
         scheduler.sink = self._deliver
         if self._timed:
             scheduler.monitor = self._on_bus
+
+    def __setitem__(self, node_id: int, node: canopen.RemoteNode | canopen.LocalNode) -> None:  # type: ignore[override]
+        """canopen's (``add_node`` comes here), then the node's PDO maps get a :class:`_LockstepCondition`."""
+        super().__setitem__(node_id, node)
+        _lockstep_conditions(node)
 
     @property
     def now_us(self) -> int:
@@ -422,7 +490,17 @@ class LockstepNetwork(canopen.Network):
         if not self._timed:
             for tap in self.taps:
                 tap(frame)
-        self.notify(frame.can_id, bytearray(frame.data), frame.timestamp_us * 1e-6)
+        if self._notify_inline:  # Network.notify written out: its subscribers, then its scanner
+            can_id = frame.can_id
+            subscribers = self.subscribers
+            if can_id in subscribers:
+                data = bytearray(frame.data)
+                timestamp = frame.timestamp_us * 1e-6
+                for callback in subscribers[can_id]:
+                    callback(can_id, data, timestamp)
+            self.scanner.on_message_received(can_id)
+        else:
+            self.notify(frame.can_id, bytearray(frame.data), frame.timestamp_us * 1e-6)
 
     def _hand_over(self, frame: CanFrame) -> None:
         """A drive's frame to the host: :attr:`received`, :attr:`taps` (ideal medium), canopen."""
@@ -433,7 +511,17 @@ class LockstepNetwork(canopen.Network):
         if not self._timed:
             for tap in self.taps:
                 tap(frame)
-        self.notify(frame.can_id, bytearray(frame.data), frame.timestamp_us * 1e-6)
+        if self._notify_inline:  # Network.notify written out: its subscribers, then its scanner
+            can_id = frame.can_id
+            subscribers = self.subscribers
+            if can_id in subscribers:
+                data = bytearray(frame.data)
+                timestamp = frame.timestamp_us * 1e-6
+                for callback in subscribers[can_id]:
+                    callback(can_id, data, timestamp)
+            self.scanner.on_message_received(can_id)
+        else:
+            self.notify(frame.can_id, bytearray(frame.data), frame.timestamp_us * 1e-6)
 
     def run_for(self, duration_us: int) -> None:
         """Let simulated time pass (the drives run, their frames reach the host)."""
