@@ -113,8 +113,10 @@ def _lockstep_conditions(node: object) -> None:
             continue
         for pdo_map in maps.values():
             old = getattr(pdo_map, "receive_condition", None)
-            if type(old) is not threading.Condition or old._is_owned() or not old.acquire(False):  # type: ignore[attr-defined]
-                continue
+            if type(old) is not threading.Condition or old._is_owned():  # type: ignore[attr-defined]
+                continue  # not canopen's, or held by this very thread (a callback inside its with)
+            if not old.acquire(False):
+                continue  # another thread holds it
             try:
                 if not old._waiters:  # type: ignore[attr-defined]
                     pdo_map.receive_condition = _LockstepCondition()
@@ -124,6 +126,11 @@ def _lockstep_conditions(node: object) -> None:
 
 class LockstepNetwork(canopen.Network):
     """canopen Network whose bus is a :class:`~hil.scheduler.Scheduler`.
+
+    The drives' frames reach canopen's subscribers and node scanner as ``Network.notify`` hands them, without its call
+    while the class's ``notify`` is canopen's own (a subclass that overrides ``notify`` has it called for each frame).
+    A node added (``add_node``, ``network[node_id] = node``) gets PDO maps whose ``receive_condition`` notifies only
+    when a thread waits on it (the frames arrive inside the host's own sends), and wakes one that does.
 
     Parameters
     ----------

@@ -191,7 +191,8 @@ def test_the_lockstep_condition_behaves_as_threading_condition() -> None:
         waiter.start()
         while True:
             with condition:
-                waiters = condition._condition._waiters if isinstance(condition, _LockstepCondition) else condition._waiters
+                inner = condition._condition if isinstance(condition, _LockstepCondition) else condition
+                waiters = inner._waiters
                 if waiters:
                     flag.append(1)
                     condition.notify_all()
