@@ -375,6 +375,9 @@ class EposDrive:
         # A stretch granted past a whole millisecond (begin_quiet_ticks' through_ms): that millisecond, until its 1 kHz
         # tasks run (quiet_whole_ms); and the last whole millisecond whose tasks ran so, which the tick must not repeat.
         self._quiet_pass_us: int | None = None
+        # Whether that millisecond's tasks are current mode's, powered and running (_passes_whole_ms): quiet_whole_ms
+        # then does only what they change (the velocity meter, the 1 kHz outputs).
+        self._quiet_pass_current = False
         self._slow_done_us: int | None = None
         self._port_tick_us: int | None = None  # a tick paused at the mechanical port (advance_to_port)
         # Digital inputs and the free shaft's end stops (DriveConfig.switches).
@@ -976,6 +979,7 @@ class EposDrive:
             return 0
         # The whole millisecond this stretch passes (its 1 kHz tasks for quiet_whole_ms), if it does.
         self._quiet_pass_us = first_ms_us if first_ms_us < now_us + (ticks - 1) * TICK_US else None
+        self._quiet_pass_current = powered  # passing it powered: current mode running (_passes_whole_ms)
         motor = self.motor
         i2t = self.i2t
         controller = self.current_controller
@@ -1523,8 +1527,27 @@ class EposDrive:
                 f"node {self.node_id}: no quiet stretch was granted past the whole millisecond t = {t_us} us"
             )
         self._quiet_pass_us = None
-        self._one_khz(angle_rad)
+        if self._quiet_pass_current:
+            self._one_khz_current(angle_rad)
+        else:
+            self._one_khz(angle_rad)
         self._slow_done_us = t_us
+
+    def _one_khz_current(self, angle_rad: float) -> None:
+        """:meth:`_one_khz` where :meth:`_passes_whole_ms` let a stretch pass the millisecond powered: Operation Enabled,
+        current mode running, no digital inputs nor limit-switch latch, the supply in the window it was in. What
+        `_one_khz` does then, without what changes nothing: the supply check reports nothing new, and `_slow_step`
+        takes its current-mode branch (0x2030 is the current loop's own demand)."""
+        count = self.encoder.count(angle_rad)
+        self.velocity_meter.update(count)
+        self._slow_sample += 1
+        position_rad = (count - self._position_offset_qc) * self._rad_per_qc
+        self.position_actual_rad = position_rad
+        self._regulator = _CURRENT
+        self.position_demand_rad = position_rad
+        self.velocity_demand_rad_s = 0.0
+        self.following_error_rad = 0.0
+        self._previous_count = count
 
     def _passes_whole_ms(self, powered: bool, current_mode: bool) -> bool:
         """Whether a quiet stretch may run past a whole millisecond, with its 1 kHz tasks run in between on the state of
