@@ -1562,10 +1562,7 @@ class EposDrive:
             return False
         if self._inputs is not None or self._limit_switch_latched:
             return False
-        voltage = self.power_stage.supply_voltage_v
-        config = self.config
-        code = _UNDER_VOLTAGE if voltage < config.undervoltage_v else _OVER_VOLTAGE if voltage > config.overvoltage_v else None
-        return code == self._supply_error
+        return self._supply_code() == self._supply_error
 
     def _nmt_command(self, command: NmtCommand, now_us: int, out: list[CanFrame]) -> None:
         if command in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
@@ -1961,16 +1958,19 @@ class EposDrive:
         elif rising & POSITIVE_LIMIT_BIT:
             self.report_error(_POSITIVE_LIMIT_ERROR)
 
-    def _check_supply(self) -> None:
-        """Supply window at 1 kHz: EMCY 0x3220 / 0x3210 once when the supply leaves it; held while outside."""
+    def _supply_code(self) -> int | None:
+        """The EMCY code of the supply now: 0x3220 below the window, 0x3210 above it, None inside."""
         voltage = self.power_stage.supply_voltage_v
         config = self.config
         if voltage < config.undervoltage_v:
-            code: int | None = _UNDER_VOLTAGE
-        elif voltage > config.overvoltage_v:
-            code = _OVER_VOLTAGE
-        else:
-            code = None
+            return _UNDER_VOLTAGE
+        if voltage > config.overvoltage_v:
+            return _OVER_VOLTAGE
+        return None
+
+    def _check_supply(self) -> None:
+        """Supply window at 1 kHz: EMCY 0x3220 / 0x3210 once when the supply leaves it; held while outside."""
+        code = self._supply_code()
         if code != self._supply_error:
             self._supply_error = code
             if code is not None:
