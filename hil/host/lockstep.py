@@ -485,29 +485,12 @@ class LockstepNetwork(canopen.Network):
         return excess
 
     def _deliver(self, frame: CanFrame) -> None:
-        """The scheduler's sink: a drive's frame to the host (:meth:`_hand_over`, written out: one call less a frame),
-        or, inside a look-ahead window, held if it was made at or after the host's time."""
+        """The scheduler's sink: a drive's frame to the host (:meth:`_hand_over`), or, inside a look-ahead window,
+        held if it was made at or after the host's time."""
         if self._window_until_us is not None and frame.timestamp_us >= self._host_us:
             self._held.append(frame)  # made after the host's time: handed over when the host has passed it
             return
-        received = self.received
-        received.append(frame)
-        if len(received) > self._log_capacity:
-            self.received_dropped += self._trim(received)
-        if not self._timed:
-            for tap in self.taps:
-                tap(frame)
-        if self._notify_inline:  # Network.notify written out: its subscribers, then its scanner
-            can_id = frame.can_id
-            subscribers = self.subscribers
-            if can_id in subscribers:
-                data = bytearray(frame.data)
-                timestamp = frame.timestamp_us * 1e-6
-                for callback in subscribers[can_id]:
-                    callback(can_id, data, timestamp)
-            self.scanner.on_message_received(can_id)
-        else:
-            self.notify(frame.can_id, bytearray(frame.data), frame.timestamp_us * 1e-6)
+        self._hand_over(frame)
 
     def _hand_over(self, frame: CanFrame) -> None:
         """A drive's frame to the host: :attr:`received`, :attr:`taps` (ideal medium), canopen."""
