@@ -53,12 +53,12 @@ from __future__ import annotations
 
 import contextlib
 import math
-from math import floor, isfinite
 import operator
 import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
+from math import floor, isfinite
 from dataclasses import dataclass, fields
 from typing import Any, NamedTuple
 
