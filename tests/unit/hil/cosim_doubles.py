@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
 
 from epos.frames import CanFrame
@@ -154,4 +157,20 @@ def count_quiet_ticks(group: object) -> list[int]:
         return int(ran)
 
     group.run_quiet_ticks = counting  # type: ignore[attr-defined]
+    return counted
+
+
+def count_whole_ms_passes(drives: Sequence[object]) -> list[int]:
+    """Wrap each drive's ``quiet_whole_ms`` to count the whole milliseconds passed inside quiet stretches (the 1 kHz
+    tasks run between two parts of the compiled loop); the count is the returned list's only item. Wrap before the
+    co-simulation's quiet plan binds the drives' methods, or reset ``cosim._quiet_drives_plan`` after."""
+    counted = [0]
+    for drive in drives:
+        inner = drive.quiet_whole_ms  # type: ignore[attr-defined]
+
+        def counting(t_us: int, angle_rad: float, inner: Any = inner) -> None:
+            counted[0] += 1
+            inner(t_us, angle_rad)
+
+        drive.quiet_whole_ms = counting  # type: ignore[attr-defined]
     return counted

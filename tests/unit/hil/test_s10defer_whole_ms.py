@@ -29,7 +29,7 @@ from hil.scheduler import Scheduler
 from plant._jit import JIT_ENABLED
 from plant.rehab_platform import make_plant
 
-from .cosim_doubles import count_quiet_ticks
+from .cosim_doubles import count_quiet_ticks, count_whole_ms_passes
 
 NODES = (1, 2, 3)
 
@@ -58,15 +58,7 @@ def _run(
     cosim = CoSimulation(drives, seed003_coupling(), plant, q0=plant.home_configuration(), record=True)
     cosim.quiet_ticks = quiet  # True: also with the Python loop where numba is off (EPOS_HIL_NO_JIT)
     counted = count_quiet_ticks(cosim)
-    passed = [0]
-    for drive in drives:  # bound before the first stretch builds the plan (CoSimulation._quiet_drives_for)
-        inner = drive.quiet_whole_ms
-
-        def counting(t_us: int, angle_rad: float, inner: Any = inner) -> None:
-            passed[0] += 1
-            inner(t_us, angle_rad)
-
-        drive.quiet_whole_ms = counting  # type: ignore[method-assign]
+    passed = count_whole_ms_passes(drives)  # before the first stretch builds the plan (CoSimulation._quiet_drives_for)
     network = LockstepNetwork(cosim.make_scheduler())
     network.run_for(100)
     nodes = []

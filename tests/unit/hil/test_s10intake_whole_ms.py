@@ -22,6 +22,8 @@ from hil.host import epos2
 from hil.host.lockstep import LockstepNetwork
 from plant.rehab_platform import make_plant
 
+from .cosim_doubles import count_whole_ms_passes
+
 NODES = (1, 2, 3)
 
 
@@ -116,15 +118,7 @@ def test_a_host_cycle_in_current_mode_passes_its_whole_milliseconds_on_the_curre
 
         drive._one_khz_current = fast_counted  # type: ignore[method-assign]
         drive._one_khz = general_counted  # type: ignore[method-assign]
-    passed = [0]
-    for drive in drives:
-        inner = drive.quiet_whole_ms
-
-        def counting(t_us: int, angle_rad: float, inner: Any = inner) -> None:
-            passed[0] += 1
-            inner(t_us, angle_rad)
-
-        drive.quiet_whole_ms = counting  # type: ignore[method-assign]
+    passed = count_whole_ms_passes(drives)
     cosim._quiet_drives_plan = None  # the plan binds quiet_whole_ms again
     _cycles(network, nodes, 10, 0x000F)
     network.disconnect()
@@ -141,20 +135,15 @@ def test_a_stretch_passed_with_the_power_stage_off_takes_the_general_1khz_tasks(
     for drive in drives:
         assert drive.state_machine.state not in (State402.OPERATION_ENABLED,)
     fast_calls = [0]
-    passed = [0]
     for drive in drives:
-        fast, inner = drive._one_khz_current, drive.quiet_whole_ms
+        fast = drive._one_khz_current
 
         def fast_counted(angle: float, fast: Any = fast) -> None:
             fast_calls[0] += 1
             fast(angle)
 
-        def counting(t_us: int, angle_rad: float, inner: Any = inner) -> None:
-            passed[0] += 1
-            inner(t_us, angle_rad)
-
         drive._one_khz_current = fast_counted  # type: ignore[method-assign]
-        drive.quiet_whole_ms = counting  # type: ignore[method-assign]
+    passed = count_whole_ms_passes(drives)
     cosim._quiet_drives_plan = None  # the plan binds quiet_whole_ms again
     _cycles(network, nodes, 10, 0x0000)
     network.disconnect()
