@@ -17,16 +17,12 @@ import pytest
 from canopen.profiles.p402 import BaseNode402
 
 from canopen_dict import eds_path
-from epos import EposDrive, MotorParameters
-from hil.cosim import CoSimulation, CoupledPlant, seed003_coupling
-from hil.host import control_laws as cl
+from epos import EposDrive
 from hil.host.controller import CyclicController
 from hil.host.lockstep import LockstepNetwork, _LockstepCondition
-from hil.host.trajectories import QuinticMove
 from hil.scheduler import Scheduler
-from plant.rehab_platform import RehabPlatform
 
-MOTOR = MotorParameters.maxon_148867()
+from .test_s10window_controller import _platform
 
 
 class _CanopenNotify(LockstepNetwork):
@@ -37,26 +33,8 @@ class _CanopenNotify(LockstepNetwork):
 
 
 def _rig(network_class: type[LockstepNetwork]) -> tuple[CyclicController, list]:
-    plant = RehabPlatform()
-    coupling = seed003_coupling()
-    drives = [EposDrive(n) for n in (1, 2, 3)]
-    cosim = CoSimulation(drives, coupling, plant, q0=plant.home_configuration(), clamped=True, record=True)
-    cosim.quiet_ticks = True
-    network = network_class(cosim.make_scheduler())
-    network.run_for(100)
-    nodes = []
-    for n in (1, 2, 3):
-        node = BaseNode402(n, eds_path())
-        network.add_node(node)
-        node.sdo[0x60F6][1].raw = 644
-        node.sdo[0x60F6][2].raw = 2236
-        nodes.append(node)
-    model = CoupledPlant(RehabPlatform(plant.params), coupling, MOTOR.rotor_inertia_kg_m2)
-    law = cl.ComputedTorqueIntegral(model, cl.SEED003_EQ98, period_s=1e-3)
-    trajectory = QuinticMove(tuple(plant.home_pose), (0.05, 0.03, 0.6), duration_s=0.05)
-    controller = CyclicController(network, nodes, law, trajectory, coupling, period_us=1000, motors=MOTOR)
-    controller.configure(home_q=plant.home_configuration())
-    cosim.release()
+    controller, _, _ = _platform(False, network_class=network_class)  # the window tests' platform and host
+    network, nodes = controller.network, controller.nodes
     calls: list = []
     for node in nodes:
         for number in (1, 2):

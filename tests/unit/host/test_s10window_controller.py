@@ -27,14 +27,17 @@ MOTOR = MotorParameters.maxon_148867()
 
 
 def _platform(
-    heartbeat: bool, phase_us: int = 200, async_rx: bool = False
+    heartbeat: bool,
+    phase_us: int = 200,
+    async_rx: bool = False,
+    network_class: type[LockstepNetwork] = LockstepNetwork,
 ) -> tuple[CyclicController, CoSimulation, list]:
     plant = RehabPlatform()
     coupling = seed003_coupling()
     drives = [EposDrive(n) for n in (1, 2, 3)]
     cosim = CoSimulation(drives, coupling, plant, q0=plant.home_configuration(), clamped=True, record=True)
     cosim.quiet_ticks = True  # quiet stretches also with EPOS_HIL_NO_JIT (the Python kernel): the window's case
-    network = LockstepNetwork(cosim.make_scheduler())
+    network = network_class(cosim.make_scheduler())
     network.run_for(100)
     nodes = []
     for n in (1, 2, 3):
