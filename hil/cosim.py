@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 import operator
+import struct
 import threading
 from array import array
 from collections.abc import Callable, Sequence
@@ -107,6 +108,8 @@ _RECORD_ROW_BYTES: Final = _RECORD_COLUMNS * 8
 #: The column of a drive's quiet row that holds the shaft angle after the last tick run (epos.drive.QUIET_LAYOUT).
 _ANGLE_COLUMN: Final = QUIET_LAYOUT.index("angle_rad")
 _TORQUE_COLUMNS_AT: Final = 6 * 8
+# From a record row's joint speeds on: those (3) and the rest of that row (6), then the next row's q and qd (6).
+_UNPACK_WHOLE_MS_ROWS: Final = struct.Struct("=15d").unpack_from
 _SYNC_COB_ID_DEFAULT: Final = 0x080
 
 
@@ -859,6 +862,8 @@ class CoSimulation:
         self._quiet_drives: tuple[tuple[Callable[..., Any], Callable[..., Any], int, memoryview], ...] = ()
         # and each drive's quiet_whole_ms, for a stretch that passes a whole millisecond
         self._quiet_passes: tuple[Callable[[int, float], None], ...] = ()
+        # and the joints' float maps as the plan's loop reads them (for _pass_whole_ms)
+        self._quiet_shafts: tuple[tuple[bool, float, float], ...] = ()
         self._quiet_drives_plan: tuple[Any, ...] | None = None
         # With it: each drive, its node ID, its latches_only and looked_at_ids (past_made's check, _made_latched).
         self._quiet_latches: tuple[tuple[Any, int, Callable[[CanFrame], bool], Callable[[], Any]], ...] = ()
@@ -1110,8 +1115,13 @@ class CoSimulation:
             pack_state(state, 0, *self._x, *self._theta, *self._omega, *self._alpha)  # n == 3: 15 floats
         error: BaseException | None = None
         to_ms = -now_us % SLOW_TICK_US // TICK_US + 1  # the ticks up to the next whole millisecond, that one included
-        if to_ms < ticks:  # the stretch passes it: its 1 kHz tasks run between two parts (quiet_whole_ms)
-            ran, error = self._run_quiet_parts(now_us, ticks, segment, to_ms)
+        if to_ms < ticks:  # the stretch passes it: its 1 kHz tasks run there (quiet_whole_ms)
+            if segment is None and to_ms > 1:  # in one call, and after it on that tick's record rows
+                ran = int(loop(prm, cpl, maps, state, drv, scratch, rec, ticks, self._clamped, self._step_s, _TICK_S))
+                if ran >= to_ms:
+                    error = self._pass_whole_ms(now_us, to_ms)
+            else:  # between two parts of the loop
+                ran, error = self._run_quiet_parts(now_us, ticks, segment, to_ms)
         elif segment is None:
             ran = int(loop(prm, cpl, maps, state, drv, scratch, rec, ticks, self._clamped, self._step_s, _TICK_S))
         else:
@@ -1147,6 +1157,8 @@ class CoSimulation:
             for drive, row in zip(self.drives, rows)
         )
         self._quiet_passes = tuple(drive.quiet_whole_ms for drive in self.drives)  # type: ignore[attr-defined]
+        maps = plan[3].tolist()  # each joint's (multiply, factor, offset), as the loop reads them
+        self._quiet_shafts = tuple((m[0] != 0.0, m[1], m[2]) for m in maps)
         self._quiet_drives_plan = plan
         self._quiet_latches = tuple(
             (drive, drive.node_id, drive.latches_only, drive.looked_at_ids)  # type: ignore[attr-defined]
@@ -1221,6 +1233,34 @@ class CoSimulation:
             return ran, exc
         return ran, None
 
+    def _pass_whole_ms(self, now_us: int, to_ms: int) -> BaseException | None:
+        """The 1 kHz tasks of the whole millisecond that a stretch from ``now_us`` ran past in one compiled call, at
+        its tick ``to_ms`` (at least the second): each drive's ``EposDrive.quiet_whole_ms``, with the shaft angle the
+        loop left in the drive's row after that tick, worked out again from the tick's record row and the one before
+        it with :func:`hil.cosim_kernels.commit3`'s arithmetic, in the same order (the same bits); and the exception a
+        drive raised. The drives grant such a stretch only when those tasks change nothing the rest of it reads
+        (``EposDrive.begin_quiet_ticks``, ``through_ms``), so that running them after its ticks is running them at
+        their own; an exception from them (a shaft angle without a count) propagates after the stretch."""
+        # qd of the row before (its columns 3-5), that row's other columns (6), then q and qd of the tick's row
+        before = _UNPACK_WHOLE_MS_ROWS(self._quiet_buffers[2], (to_ms - 2) * _RECORD_ROW_BYTES + 3 * 8)
+        step_s = self._step_s
+        elapsed = 0 * _TICK_S
+        ms_us = now_us + (to_ms - 1) * TICK_US
+        i = 0
+        try:
+            for quiet_whole_ms, (multiply, factor, offset) in zip(self._quiet_passes, self._quiet_shafts):
+                q, qd, qd_before = before[9 + i], before[12 + i], before[i]
+                if multiply:  # shaft_state: the motor's angle and speed of the joint's, and those of the tick before
+                    theta, omega, omega_before = factor * (q - offset), factor * qd, factor * qd_before
+                else:
+                    theta, omega, omega_before = (q - offset) / factor, qd / factor, qd_before / factor
+                alpha = (omega - omega_before) / step_s
+                quiet_whole_ms(ms_us, theta + (omega + 0.5 * alpha * elapsed) * elapsed)
+                i += 1
+        except BaseException as exc:  # the ticks that ran are taken back all the same
+            return exc
+        return None
+
     def _record_quiet_rows(self, start_us: int, ran: int) -> None:
         """Record the ``ran`` rows the compiled loop left from ``start_us`` on."""
         recorder = self._recorder
@@ -1258,8 +1298,6 @@ class CoSimulation:
             loop = quiet_loop_for(offered[0])  # a generated plant step (the RRR arm's): its loop is generated too
             if loop is None:
                 return ()
-        import struct
-
         from epos.drive import QUIET_FIELDS
 
         step, prm, cpl = offered
