@@ -1240,26 +1240,29 @@ class CoSimulation:
         it with :func:`hil.cosim_kernels.commit3`'s arithmetic, in the same order (the same bits); and the exception a
         drive raised. The drives grant such a stretch only when those tasks change nothing the rest of it reads
         (``EposDrive.begin_quiet_ticks``, ``through_ms``), so that running them after its ticks is running them at
-        their own; an exception from them (a shaft angle without a count) propagates after the stretch."""
+        their own. An exception from a drive's tasks (a shaft angle without a count, say) propagates after the
+        stretch, the other drives' tasks run all the same (each drive ends the stretch as granted)."""
         # qd of the row before (its columns 3-5), that row's other columns (6), then q and qd of the tick's row
         before = _UNPACK_WHOLE_MS_ROWS(self._quiet_buffers[2], (to_ms - 2) * _RECORD_ROW_BYTES + 3 * 8)
         step_s = self._step_s
         elapsed = 0 * _TICK_S
         ms_us = now_us + (to_ms - 1) * TICK_US
+        error: BaseException | None = None
         i = 0
-        try:
-            for quiet_whole_ms, (multiply, factor, offset) in zip(self._quiet_passes, self._quiet_shafts):
-                q, qd, qd_before = before[9 + i], before[12 + i], before[i]
-                if multiply:  # shaft_state: the motor's angle and speed of the joint's, and those of the tick before
-                    theta, omega, omega_before = factor * (q - offset), factor * qd, factor * qd_before
-                else:
-                    theta, omega, omega_before = (q - offset) / factor, qd / factor, qd_before / factor
-                alpha = (omega - omega_before) / step_s
+        for quiet_whole_ms, (multiply, factor, offset) in zip(self._quiet_passes, self._quiet_shafts):
+            q, qd, qd_before = before[9 + i], before[12 + i], before[i]
+            i += 1
+            if multiply:  # shaft_state: the motor's angle and speed of the joint's, and those of the tick before
+                theta, omega, omega_before = factor * (q - offset), factor * qd, factor * qd_before
+            else:
+                theta, omega, omega_before = (q - offset) / factor, qd / factor, qd_before / factor
+            alpha = (omega - omega_before) / step_s
+            try:
                 quiet_whole_ms(ms_us, theta + (omega + 0.5 * alpha * elapsed) * elapsed)
-                i += 1
-        except BaseException as exc:  # the ticks that ran are taken back all the same
-            return exc
-        return None
+            except BaseException as exc:  # the ticks that ran are taken back all the same
+                if error is None:
+                    error = exc
+        return error
 
     def _record_quiet_rows(self, start_us: int, ran: int) -> None:
         """Record the ``ran`` rows the compiled loop left from ``start_us`` on."""
