@@ -21,14 +21,36 @@ numba caches a compiled function by its own file only: the plant kernels and the
 
 from __future__ import annotations
 
-from typing import Final
+from collections.abc import Callable
+from typing import Any, Final, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-from hil.drive_kernels import i2t_update, loop_start, power_off, regulate
-from plant._jit import kernel
+from hil import drive_kernels
+from plant._jit import JIT_ENABLED, kernel
 from plant.kernels import OK, delta_midpoint_step, joint_effort, rehab_midpoint_step
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _inlined(fn: _F) -> _F:
+    """:func:`plant._jit.kernel` for a piece of the loops: compiled into each caller (numba's ``inline="always"``:
+    the same arithmetic, without a call, and without the reference counting of the arrays it takes at each call,
+    which costs a loop of ten ticks about a microsecond); ``fn`` itself where kernels are not compiled. Applied to
+    a compiled kernel (:mod:`hil.drive_kernels`'), it compiles that kernel's Python function so."""
+    if not JIT_ENABLED:
+        return fn
+    import numba
+
+    return numba.njit(cache=True, inline="always")(getattr(fn, "py_func", fn))  # type: ignore[no-any-return]
+
+
+# The current loop's pieces (hil.drive_kernels, whose own free-shaft loop calls them as they are), inlined here.
+loop_start = _inlined(drive_kernels.loop_start)
+power_off = _inlined(drive_kernels.power_off)
+regulate = _inlined(drive_kernels.regulate)
+i2t_update = _inlined(drive_kernels.i2t_update)
 
 __all__ = ["DRIVE_KERNELS_SHA256", "PLANT_KERNELS_SHA256", "RECORD_WIDTH", "delta_quiet_ticks", "rehab_quiet_ticks"]
 
@@ -48,7 +70,7 @@ _CURRENT, _AVERAGE, _INTEGRATOR, _PI_SAT, _PS_SAT, _MEAN_SQUARE, _I2T_ACTIVE = 1
 _OMEGA, _ANGLE, _SAMPLE, _CLAMPED, _LIMIT, _TORQUE, _POWERED = 22, 23, 24, 25, 26, 27, 29
 
 
-@kernel
+@_inlined
 def drive_current_tick(row: NDArray[np.float64], out: NDArray[np.float64]) -> bool:
     """One tick of one drive's current loop from ``row`` into ``out`` (same layout); False: stop before it.
 
@@ -82,7 +104,7 @@ def drive_current_tick(row: NDArray[np.float64], out: NDArray[np.float64]) -> bo
     return True
 
 
-@kernel
+@_inlined
 def shaft_state(
     maps: NDArray[np.float64], i: int, q: float, qd: float
 ) -> tuple[float, float]:
@@ -92,7 +114,7 @@ def shaft_state(
     return (q - maps[i, 2]) / maps[i, 1], qd / maps[i, 1]
 
 
-@kernel
+@_inlined
 def drives_tick3(drv: NDArray[np.float64], scratch: NDArray[np.float64]) -> bool:
     """The three drives' current loops for one tick, into ``scratch``; False: stop before this tick."""
     for i in range(3):
@@ -101,7 +123,7 @@ def drives_tick3(drv: NDArray[np.float64], scratch: NDArray[np.float64]) -> bool
     return True
 
 
-@kernel
+@_inlined
 def held_torques3(scratch: NDArray[np.float64]) -> tuple[float, float, float]:
     """The motor torques the plant step holds: summed over the step's one tick (from 0.0), divided by its 1 tick."""
     return (
@@ -111,13 +133,13 @@ def held_torques3(scratch: NDArray[np.float64]) -> tuple[float, float, float]:
     )
 
 
-@kernel
+@_inlined
 def state6(state: NDArray[np.float64]) -> tuple[float, float, float, float, float, float]:
     """The plant state ``x`` at the head of ``state``."""
     return (state[0], state[1], state[2], state[3], state[4], state[5])
 
 
-@kernel
+@_inlined
 def held_state(
     cpl: tuple[float, ...], state: NDArray[np.float64], u: tuple[float, float, float]
 ) -> tuple[tuple[float, float, float, float, float, float], tuple[float, float, float]]:
@@ -135,7 +157,7 @@ def held_state(
     return x, tau
 
 
-@kernel
+@_inlined
 def commit3(
     maps: NDArray[np.float64],
     state: NDArray[np.float64],
