@@ -28,17 +28,33 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hil import drive_kernels
-from plant._jit import JIT_ENABLED, kernel
+from plant._jit import JIT_ENABLED
 from plant.kernels import OK, delta_midpoint_step, joint_effort, rehab_midpoint_step
+
+__all__ = [
+    "DRIVE_KERNELS_SHA256", "PLANT_KERNELS_SHA256", "RECORD_WIDTH", "delta_quiet_ticks", "loop_kernel", "rehab_quiet_ticks",
+]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
 
+def loop_kernel(fn: _F) -> _F:
+    """:func:`plant._jit.kernel` for a quiet loop itself: compiled without the runtime's reference counting of arrays
+    (numba's ``_nrt=False``), which the views of the drive rows and the arrays handed to the plant step would cost at
+    every tick (about a third of a tick's time; the arithmetic is the same). A loop allocates no array and returns a
+    count: the arrays it is given are the caller's, alive through the call. ``fn`` itself where kernels are not
+    compiled."""
+    if not JIT_ENABLED:
+        return fn
+    import numba
+
+    return numba.njit(cache=True, _nrt=False)(fn)  # type: ignore[no-any-return]
+
+
 def _inlined(fn: _F) -> _F:
-    """:func:`plant._jit.kernel` for a piece of the loops: compiled into each caller (numba's ``inline="always"``:
-    the same arithmetic, without a call, and without the reference counting of the arrays it takes at each call,
-    which costs a loop of ten ticks about a microsecond); ``fn`` itself where kernels are not compiled. Applied to
-    a compiled kernel (:mod:`hil.drive_kernels`'), it compiles that kernel's Python function so."""
+    """:func:`plant._jit.kernel` for a piece of the loops: compiled into each caller (numba's ``inline="always"``),
+    the same arithmetic without a call (about a sixth of a tick's time); ``fn`` itself where kernels are not
+    compiled. Given a compiled kernel (:mod:`hil.drive_kernels`'), it compiles that kernel's Python function so."""
     if not JIT_ENABLED:
         return fn
     import numba
@@ -51,8 +67,6 @@ loop_start = _inlined(drive_kernels.loop_start)
 power_off = _inlined(drive_kernels.power_off)
 regulate = _inlined(drive_kernels.regulate)
 i2t_update = _inlined(drive_kernels.i2t_update)
-
-__all__ = ["DRIVE_KERNELS_SHA256", "PLANT_KERNELS_SHA256", "RECORD_WIDTH", "delta_quiet_ticks", "rehab_quiet_ticks"]
 
 #: sha256 of plant/kernels.py as these kernels were last compiled against (see the module docstring).
 PLANT_KERNELS_SHA256: Final = "f4b2472ae785b795de0f1559a99c0806f88d9a7cbb04f4bbde6febe07415ac02"
@@ -210,7 +224,7 @@ def commit3(
 # number of ticks it ran.
 
 
-@kernel
+@loop_kernel
 def rehab_quiet_ticks(
     prm: tuple[float, ...],
     cpl: tuple[float, ...],
@@ -239,7 +253,7 @@ def rehab_quiet_ticks(
     return ran
 
 
-@kernel
+@loop_kernel
 def delta_quiet_ticks(
     prm: tuple[float, ...],
     cpl: tuple[float, ...],
