@@ -953,9 +953,30 @@ class EposDrive:
         # (through_ms), and before every service's next deadline.
         first_ms_us = now_us + -now_us % SLOW_TICK_US  # now_us is a tick's time, a multiple of TICK_US
         horizon_us = first_ms_us + TICK_US
-        demand_a, current_mode = self._current_demand(state)
-        if through_ms and max_ticks * TICK_US > horizon_us - now_us and self._passes_whole_ms(powered, current_mode):
-            horizon_us += SLOW_TICK_US
+        # `_current_demand`, written out (the demand of a power state; off, the loop does not use it)
+        current_mode = self._mode_value == _CURRENT_MODE and state is _ST_OPERATION_ENABLED
+        if current_mode:
+            demand_a = self._current_set_value_a
+        elif state is _ST_MEASURE_INIT:
+            demand_a = 0.0
+        else:
+            demand_a = self.regulator_demand_a
+        if through_ms and max_ticks * TICK_US > horizon_us - now_us:
+            # `_passes_whole_ms`, written out, on the supply read above (`_supply_code`'s window)
+            if (
+                (not powered or (current_mode and self._running_mode is _MODE_CURRENT))
+                and self._inputs is None
+                and not self._limit_switch_latched
+            ):
+                config = self.config
+                if supply_v < config.undervoltage_v:
+                    supply_code: int | None = _UNDER_VOLTAGE
+                elif supply_v > config.overvoltage_v:
+                    supply_code = _OVER_VOLTAGE
+                else:
+                    supply_code = None
+                if supply_code == self._supply_error:
+                    horizon_us += SLOW_TICK_US
         deadline_us = heartbeat.next_us
         if deadline_us is not None and deadline_us < horizon_us:
             horizon_us = deadline_us

@@ -108,6 +108,8 @@ _RECORD_ROW_BYTES: Final = _RECORD_COLUMNS * 8
 #: The column of a drive's quiet row that holds the shaft angle after the last tick run (epos.drive.QUIET_LAYOUT).
 _ANGLE_COLUMN: Final = QUIET_LAYOUT.index("angle_rad")
 _TORQUE_COLUMNS_AT: Final = 6 * 8
+# The record rows of a quiet stretch: it ends at the whole millisecond after the next at the latest.
+_QUIET_RECORD_ROWS: Final = 2 * SLOW_TICK_US // TICK_US
 # From a record row's joint speeds on: those (3) and the rest of that row (6), then the next row's q and qd (6).
 _UNPACK_WHOLE_MS_ROWS: Final = struct.Struct("=15d").unpack_from
 _SYNC_COB_ID_DEFAULT: Final = 0x080
@@ -1106,7 +1108,7 @@ class CoSimulation:
             if not latched:
                 ticks = 1  # someone does more with them at the next tick: it is delivered as usual
         pack_state, rec, rec_bytes, _ = self._quiet_buffers
-        if ticks > rec.shape[0]:  # never: a stretch ends at the whole millisecond after the next at the latest
+        if ticks > _QUIET_RECORD_ROWS:  # never: a stretch ends at the whole millisecond after the next at the latest
             return 0
         held = self._held
         if held is None or held[0] is not state:  # the lists hold the state (or another plan's array does)
@@ -1130,7 +1132,13 @@ class CoSimulation:
             if error is not None:
                 raise error
             return 0
-        self._record_quiet_rows(now_us, ran)
+        recorder = self._recorder
+        if recorder is not None:  # the rows the loop left, recorded: _Recorder.extend without its checks (C-contiguous
+            if ran == 1:  # float64 rows); a stretch of one tick (a SYNC's): one time, appended (a range costs more)
+                recorder._times.append(now_us + TICK_US)
+            else:
+                recorder._times.extend(range(now_us + TICK_US, now_us + (ran + 1) * TICK_US, TICK_US))
+            recorder._rows.frombytes(self._quiet_record_bytes[ran])
         if made_first and ran > 1:  # the first tick's frames, apart from the last tick's (end_quiet_ticks)
             first = self.first_tick_frames
             for drive, node_id, _, _ in self._quiet_latches:
@@ -1264,16 +1272,6 @@ class CoSimulation:
                     error = exc
         return error
 
-    def _record_quiet_rows(self, start_us: int, ran: int) -> None:
-        """Record the ``ran`` rows the compiled loop left from ``start_us`` on."""
-        recorder = self._recorder
-        if recorder is not None:  # _Recorder.extend, without its checks (the rows are C-contiguous float64)
-            if ran == 1:  # a stretch of one tick (a SYNC's): one time, appended (a range costs several times more)
-                recorder._times.append(start_us + TICK_US)
-            else:
-                recorder._times.extend(range(start_us + TICK_US, start_us + (ran + 1) * TICK_US, TICK_US))
-            recorder._rows.frombytes(self._quiet_record_bytes[ran])
-
     def _make_quiet_plan(self) -> tuple[Any, ...] | tuple[()]:
         """The compiled quiet loop and its buffers, or ``()`` where :meth:`run_quiet_ticks` does not apply."""
         from plant import kernels
@@ -1313,10 +1311,10 @@ class CoSimulation:
         # For run_quiet_ticks: the plant's state in (x, theta, omega, alpha: 15 floats) in one call; the record rows
         # (a stretch ends at the whole millisecond after the next at the latest: 20 ticks at most), their bytes, and the motor
         # torques of one of them (columns 6-8); for _run_quiet_parts, a view of the rows from each row on (where a
-        # part writes after the previous parts' rows); for _record_quiet_rows, the bytes of the first k rows.
+        # part writes after the previous parts' rows); for recording them, the bytes of the first k rows.
         if cosim_kernels.RECORD_WIDTH != _RECORD_COLUMNS:
             raise RuntimeError(f"the quiet loops record {cosim_kernels.RECORD_WIDTH} columns, not {_RECORD_COLUMNS}")
-        rec = np.zeros((2 * SLOW_TICK_US // TICK_US, _RECORD_COLUMNS))
+        rec = np.zeros((_QUIET_RECORD_ROWS, _RECORD_COLUMNS))
         self._quiet_buffers = (
             struct.Struct("=15d").pack_into, rec, memoryview(rec).cast("B"), struct.Struct("=3d").unpack_from,
         )  # fmt: skip
