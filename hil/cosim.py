@@ -1067,7 +1067,9 @@ class CoSimulation:
         drives (the mechanism held or not); it is off when the kernels are not compiled (``EPOS_HIL_NO_JIT``), where
         ticking one by one is faster. The plant's and the shafts' state stays in the loop's arrays after a stretch,
         where the next stretch starts from it; a tick run the ordinary way, :meth:`clamp` and the state properties
-        take it back first (``_take_state``).
+        take it back first (``_take_state``). A stretch that passes a whole millisecond (``through_ms``) runs in one
+        call, the drives' 1 kHz tasks of that millisecond after it (:meth:`_pass_whole_ms`), or with ``segment`` (or
+        from that very millisecond's tick) in two parts with them between (:meth:`_run_quiet_parts`).
 
         ``segment(start_us, ticks_left)``, if given, is called once the drives have said how many ticks are quiet,
         and again after each part of the stretch: it returns how many of the ``ticks_left`` ticks from ``start_us``
@@ -1098,7 +1100,7 @@ class CoSimulation:
         ticks = max_ticks
         for begin, _, _, row in drives:
             # past_made: past a first tick whose intake made frames; through_ms: the 1 kHz tasks of a whole millisecond
-            # passed run between two parts of the loop
+            # passed run after the loop or between two parts of it
             ticks = begin(now_us, ticks, row, past_made, True)
             if ticks <= 0:
                 return 0
