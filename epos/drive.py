@@ -1531,11 +1531,12 @@ class EposDrive:
         """The 1 kHz tasks of the whole millisecond ``t_us`` inside a stretch of quiet ticks that goes past it.
 
         For a caller that asked :meth:`begin_quiet_ticks` for such a stretch (``through_ms``) and was given one: it
-        calls this once its compiled loop has run the tick at ``t_us`` and before it runs the next, with the shaft's
-        angle after that tick (the row's ``angle_rad`` column then). begin_quiet_ticks grants such a stretch only when
-        those tasks change nothing the current loop, the PDOs or the services read in the rest of it (current mode
-        running, or the power stage off; no digital inputs; the supply inside its window), so running them here, on
-        the state of the stretch's start, is running them at their tick. :meth:`end_quiet_ticks` then does not run
+        calls this once its compiled loop has run the tick at ``t_us`` (before the next, or after the stretch's last
+        tick, but before :meth:`end_quiet_ticks`), with the shaft's angle after that tick (the row's ``angle_rad``
+        column then, as :class:`hil.cosim.CoSimulation` works it out again). begin_quiet_ticks grants such a stretch
+        only when those tasks change nothing the current loop, the PDOs or the services read in the rest of it
+        (current mode running, or the power stage off; no digital inputs; the supply inside its window), so running
+        them here, on the state of the stretch's start, is running them at their tick. :meth:`end_quiet_ticks` then does not run
         them again.
 
         Raises

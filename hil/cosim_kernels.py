@@ -32,7 +32,12 @@ from plant._jit import JIT_ENABLED
 from plant.kernels import OK, delta_midpoint_step, joint_effort, rehab_midpoint_step
 
 __all__ = [
-    "DRIVE_KERNELS_SHA256", "PLANT_KERNELS_SHA256", "RECORD_WIDTH", "delta_quiet_ticks", "loop_kernel", "rehab_quiet_ticks",
+    "DRIVE_KERNELS_SHA256",
+    "PLANT_KERNELS_SHA256",
+    "RECORD_WIDTH",
+    "delta_quiet_ticks",
+    "loop_kernel",
+    "rehab_quiet_ticks",
 ]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
