@@ -1536,8 +1536,8 @@ class EposDrive:
         column then, as :class:`hil.cosim.CoSimulation` works it out again). begin_quiet_ticks grants such a stretch
         only when those tasks change nothing the current loop, the PDOs or the services read in the rest of it
         (current mode running, or the power stage off; no digital inputs; the supply inside its window), so running
-        them here, on the state of the stretch's start, is running them at their tick. :meth:`end_quiet_ticks` then does not run
-        them again.
+        them here, on the state of the stretch's start, is running them at their tick. :meth:`end_quiet_ticks` then
+        does not run them again.
 
         Raises
         ------
