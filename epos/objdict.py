@@ -137,6 +137,11 @@ class ObjectStore:
         """The stored value, ignoring any reader."""
         return self._values[(index, subindex)]
 
+    def stored_getter(self, index: int, subindex: int = 0) -> Callable[[], Value]:
+        """A function of no arguments that returns what ``stored(index, subindex)`` returns at the time of the call."""
+        self.spec.entry(index, subindex)  # KeyError for a typo, at construction time
+        return partial(self._values.__getitem__, (index, subindex))
+
     def stored_reader(self, keys: Sequence[tuple[int, int]]) -> Callable[[], tuple[Value, ...]]:
         """A function that returns the stored values of ``keys`` (at least two), as :meth:`stored` reads them.
 
@@ -232,6 +237,83 @@ class ObjectStore:
                     listener(subindex, value)
 
         return write
+
+    def pdo_fields_writer(self, entries: Sequence[EntrySpec]) -> Callable[[Sequence[int]], None]:
+        """A function of the integer values of ``entries`` (one each, in order: what a struct unpacks from an RxPDO's
+        payload) that does what ``pdo_write`` does with each field in turn: ``write_checked(entry, value)``, a field
+        refused with :class:`SdoAbortError` (out of its limits, by a validator, or by a listener after it was stored)
+        dropped and the next one written; another exception propagates, as there.
+
+        For the PDO service, which applies the same RxPDO at every SYNC: what ``write_checked`` derives from each
+        entry (its key, its limits) is derived once, and an RxPDO of one or two fields is written without a call per
+        field; validators and listeners are looked up at each call, as there. The values must be ``int`` (a struct's
+        unpacking), whose limits ``write_checked`` checks.
+        """
+        fields = []
+        for entry in entries:
+            key = (entry.index, entry.subindex)
+            limits = self._limits.get(key)
+            if limits is None:
+                limits = self._limits[key] = (entry.min_value, entry.max_value)
+            fields.append((entry.index, entry.subindex, key, *limits))
+        values = self._values
+        validators_of = self._validators.get
+        listeners_of = self._listeners.get
+        store = self
+
+        def write_fields(field_values: Sequence[int]) -> None:
+            for (index, subindex, key, low, high), value in zip(fields, field_values):
+                if low <= value <= high:
+                    try:
+                        validators = validators_of(index)
+                        if validators:
+                            for validator in validators:
+                                validator(subindex, value)
+                        values[key] = value
+                        store.revision += 1
+                        listeners = listeners_of(index)
+                        if listeners:
+                            for listener in listeners:
+                                listener(subindex, value)
+                    except SdoAbortError:
+                        pass
+
+        if len(fields) != 2:
+            return write_fields
+        (index_a, sub_a, key_a, low_a, high_a), (index_b, sub_b, key_b, low_b, high_b) = fields
+
+        def write_two(field_values: Sequence[int]) -> None:
+            a, b = field_values
+            if low_a <= a <= high_a:
+                try:
+                    validators = validators_of(index_a)
+                    if validators:
+                        for validator in validators:
+                            validator(sub_a, a)
+                    values[key_a] = a
+                    store.revision += 1
+                    listeners = listeners_of(index_a)
+                    if listeners:
+                        for listener in listeners:
+                            listener(sub_a, a)
+                except SdoAbortError:
+                    pass
+            if low_b <= b <= high_b:
+                try:
+                    validators = validators_of(index_b)
+                    if validators:
+                        for validator in validators:
+                            validator(sub_b, b)
+                    values[key_b] = b
+                    store.revision += 1
+                    listeners = listeners_of(index_b)
+                    if listeners:
+                        for listener in listeners:
+                            listener(sub_b, b)
+                except SdoAbortError:
+                    pass
+
+        return write_two
 
     def pdo_write(self, entry: EntrySpec, data: bytes) -> bool:
         """Apply one field of a received PDO; returns ``False`` if it was refused.

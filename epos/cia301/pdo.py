@@ -357,7 +357,7 @@ class PdoService:
         The drive's dictionary. The service installs validators and listeners on the eight
         communication and eight mapping records, samples TPDO data as ``store.get`` reads it (through
         ``store.value_getter``, bound again when ``store.readers_revision`` moves) and applies RPDO fields
-        as ``store.pdo_write`` does (``store.write_checked`` field by field, through ``store.checked_writer``; a
+        as ``store.pdo_write`` does (``store.write_checked`` field by field, through ``store.pdo_fields_writer``; a
         refused field is dropped).
     report_error : callable
         ``report_error(emcy_code)`` signals a communication error (0x8150, 0x8210); the drive
@@ -420,8 +420,8 @@ class PdoService:
         self._tx_samplers: tuple[Callable[[], bytes], ...] = ()
         self._sync_tx: tuple[tuple[Tpdo, int, Callable[[], bytes]], ...] = ()
         self._getters_revision = -1
-        # Per RPDO the functions that write its fields (`ObjectStore.checked_writer`), in mapping order.
-        self._rx_writers: tuple[tuple[Callable[[Value], None], ...], ...] = ()
+        # Per RPDO the function that applies its payload (`_applier`): every field written, in mapping order.
+        self._rx_apply: tuple[Callable[[bytes], None], ...] = ()
         #: The CAN-IDs of the valid PDOs (what :meth:`handles` accepts, extended and error frames aside).
         self.can_ids: frozenset[int] = frozenset()
         self.rpdos: tuple[Rpdo, ...] = tuple(
@@ -576,10 +576,16 @@ class PdoService:
         self._now_us = now_us
         sync_rx = self._sync_rx
         if sync_rx:
-            pending = list(sync_rx.items())
-            sync_rx.clear()
-            for number, payload in pending:
-                self._apply(number, payload)
+            apply = self._rx_apply
+            if len(sync_rx) == 1:  # a host's one RxPDO for this node, the usual case: taken out as below
+                number, payload = sync_rx.popitem()
+                apply[number - 1](payload)  # _apply(number, payload)
+            else:
+                pending = list(sync_rx.items())
+                sync_rx.clear()
+                for number, payload in pending:
+                    apply[number - 1](payload)  # as above (a field's listener may reconfigure the PDOs)
+                    apply = self._rx_apply
         frames: list[CanFrame] = []
         if self._sync_tpdos:
             if self._getters_revision != self._store.readers_revision:
@@ -706,22 +712,35 @@ class PdoService:
     def _apply(self, rpdo_number: int, data: bytes) -> None:
         """Write an RxPDO's fields in mapping order, each checked as ``ObjectStore.pdo_write`` checks it (a refused
         field is dropped, the others are written)."""
-        index = rpdo_number - 1
+        self._rx_apply[rpdo_number - 1](data)
+
+    def _applier(self, index: int) -> Callable[[bytes], None]:
+        """The function :meth:`_apply` calls for RPDO ``index + 1``'s payload, made for its mapping as loaded."""
         unpack = self._rx_unpack[index]
-        if unpack is not None and len(data) == self._rx_sizes[index]:
-            # The values int.from_bytes gives, decoded in one call (decoding has no side effects), each written by
-            # the entry's checked writer (write_checked).
-            for write, value in zip(self._rx_writers[index], unpack(data)):
-                try:
-                    write(value)
-                except SdoAbortError:
-                    pass
-            return
-        pdo_write = self._store.pdo_write
-        offset = 0
-        for entry, size in self._rx_layouts[index]:
-            pdo_write(entry, data[offset : offset + size])
-            offset += size
+        size = self._rx_sizes[index]
+        layout = self._rx_layouts[index]
+        store = self._store
+
+        def field_by_field(data: bytes) -> None:
+            pdo_write = store.pdo_write
+            offset = 0
+            for entry, entry_size in layout:
+                pdo_write(entry, data[offset : offset + entry_size])
+                offset += entry_size
+
+        if unpack is None:
+            return field_by_field
+        # The values int.from_bytes gives, decoded in one call (decoding has no side effects), written in turn as
+        # write_checked writes them, a refused one dropped (pdo_write).
+        write = store.pdo_fields_writer([entry for entry, _ in layout])
+
+        def apply(data: bytes) -> None:
+            if len(data) == size:
+                write(unpack(data))
+            else:
+                field_by_field(data)
+
+        return apply
 
     def _sample(self, tpdo: Tpdo) -> bytes:
         """The TPDO's payload now: each mapped value little-endian, as ``epos.objdict.encode_value`` encodes
@@ -874,8 +893,7 @@ class PdoService:
             rx_struct = _struct_for([(_entry_size(entry), entry.signed) for entry in rpdo.entries])
             unpackers.append(None if rx_struct is None else rx_struct.unpack)
         self._rx_unpack = tuple(unpackers)
-        checked_writer = self._store.checked_writer
-        self._rx_writers = tuple(tuple(checked_writer(entry) for entry in rpdo.entries) for rpdo in self.rpdos)
+        self._rx_apply = tuple(self._applier(index) for index in range(len(self.rpdos)))
         codecs: list[_TxCodec] = []
         for layout in self._tx_layouts:
             formats = tuple((size, signed) for _, _, size, signed in layout)
