@@ -157,7 +157,7 @@ _OD_MOTOR_DATA = int(ODIndex.MOTOR_DATA)
 _SUB_OUTPUT_CURRENT_LIMIT = int(MotorDataSub.OUTPUT_CURRENT_LIMIT)
 _SUB_CONTINUOUS_CURRENT_LIMIT = int(MotorDataSub.CONTINUOUS_CURRENT_LIMIT)
 _SUB_THERMAL_TIME_CONSTANT = int(MotorDataSub.THERMAL_TIME_CONSTANT_WINDING)
-_TICK_KEYS = (  # 0x2030 first: the one that changes with every current set value
+_TICK_KEYS = (  # 0x2030 first: the one that changes with every current set value (read on its own)
     (_OD_CURRENT_MODE_SETTING_VALUE, 0),
     (_OD_MODES_OF_OPERATION, 0),
     (_OD_COB_ID_SYNC, 0),
@@ -220,6 +220,7 @@ _SLOW_TICK_S = SLOW_TICK_US * 1e-6
 _MA_PER_A: Final = a_to_ma(1.0)  # the factor a_to_ma multiplies by (1000, an int: the same product)
 _LIMIT_BITS = NEGATIVE_LIMIT_BIT | POSITIVE_LIMIT_BIT
 _INT32_MASK = 0xFFFFFFFF
+_floor = math.floor  # a module global costs less than the module's attribute on the TPDO path
 _UINT32_OFF = 0xFFFFFFFF  # 0x6065 / 0x6067: this value switches the check off
 _FOLLOWING_ERROR = 0x8611
 _OVER_CURRENT = 0x2310
@@ -420,8 +421,11 @@ class EposDrive:
         self._wanted: tuple[int, frozenset[int], tuple[int, frozenset[int]]] = (-1, frozenset(), (-1, frozenset()))
         # Stored values the 10 kHz tick uses, cached per store revision (`_refresh_tick_parameters`).
         self._tick_revision = -1
-        self._read_tick_values = self.store.stored_reader(_TICK_KEYS)
-        self._tick_raw: tuple[int | bytes, ...] | None = None  # what they were derived from last
+        self._read_current_set_value = self.store.stored_getter(*_TICK_KEYS[0])
+        self._read_tick_values = self.store.stored_reader(_TICK_KEYS[1:])
+        # What they were derived from last (0x2030, then the others).
+        self._tick_current_raw: int | bytes | None = None
+        self._tick_raw: tuple[int | bytes, ...] | None = None
         self._mode_value = 0
         self._sync_can_id = 0
         self._current_set_value_a = 0.0
@@ -687,8 +691,11 @@ class EposDrive:
 
     def position_actual_qc(self) -> int:
         """0x6064: encoder count since the last reset, wrapped to INT32."""
-        value = (self.encoder.count(self.motor.angle_rad) - self._position_offset_qc) & _INT32_MASK
-        return value - (1 << 32) if value & 0x80000000 else value  # _int32, inline: a TPDO samples it at every SYNC
+        # encoder.count and _int32, inline: a TPDO samples it at every SYNC.
+        encoder = self.encoder
+        count = _floor(self.motor.angle_rad * encoder.counts_per_rad)
+        value = ((-count if encoder.inverted else count) - self._position_offset_qc) & _INT32_MASK
+        return value - (1 << 32) if value & 0x80000000 else value
 
     # -- the supply ---------------------------------------------------------------------------
 
@@ -1378,49 +1385,43 @@ class EposDrive:
         else:
             due = inbound.copy()
             inbound.clear()
-        # The identifiers are kept for the SYNC identifier and the PDO configuration they come from. A frame handled
-        # may change either, so that they are looked at again before the next frame (a look that costs one
-        # comparison while the store and the PDO configuration stay as they were: after a latched RxPDO, say).
+        # The identifiers are kept for the SYNC identifier and the PDO configuration they come from. A frame that does
+        # more than latch may change either, or the NMT state: they are looked at again before the next frame, if any
+        # (`_wanted_ids` costs one comparison while the store and the PDO configuration stay as they were).
         nmt = self.nmt
-        store = self.store
         pdo = self.pdo
         control_ids = self._control_ids
         sync_id, wanted = self._wanted_ids()
-        revision, can_ids = store.revision, pdo.can_ids
         stale = False
         ignored = 0  # added at the end: nothing `_dispatch` does reads the count
         state = nmt.state  # only `_dispatch` changes it
         for frame in due:
             if stale:
                 sync_id, wanted = self._wanted_ids()
-                revision, can_ids = store.revision, pdo.can_ids
+                state = nmt.state
                 stale = False
             can_id = frame.can_id
-            if can_id in wanted or frame.extended or frame.error:
-                if (
-                    state is _NMT_OPERATIONAL
-                    and can_id not in control_ids
-                    and not frame.extended
-                    and not frame.error
-                ):
-                    # `_dispatch`'s SYNC and PDO branches, its checks made above (the identifier is the SYNC's or,
-                    # being wanted, a PDO's).
-                    if can_id != sync_id:
-                        pdo.receive_operational(frame)
-                        # Latching changes neither the store nor the PDO configuration: no look again.
-                        continue
-                    if not frame.rtr and len(frame.data) <= 1:
-                        frames = pdo.on_sync(now_us)
-                        if frames:
-                            out += frames
-                        state = nmt.state
-                        stale = store.revision != revision or pdo.can_ids is not can_ids
-                        continue
-                self._dispatch(frame, sync_id, now_us, out)
-                state = nmt.state
-                stale = store.revision != revision or pdo.can_ids is not can_ids
-            elif state is not _NMT_STOPPED:  # stopped, `_dispatch` does not count them
-                ignored += 1
+            if can_id not in wanted:
+                # Counted as `_dispatch` counts it: an extended or error frame in any state (it does nothing else with
+                # one), any other outside NMT Stopped.
+                if state is not _NMT_STOPPED or frame.extended or frame.error:
+                    ignored += 1
+                continue
+            if state is _NMT_OPERATIONAL and can_id not in control_ids and not frame.extended and not frame.error:
+                # `_dispatch`'s SYNC and PDO branches, its checks made above (the identifier is the SYNC's or, being
+                # wanted, a PDO's).
+                if can_id != sync_id:
+                    pdo.receive_operational(frame)
+                    # Latching changes neither the store nor the PDO configuration nor the NMT state: no look again.
+                    continue
+                if not frame.rtr and len(frame.data) <= 1:
+                    frames = pdo.on_sync(now_us)
+                    if frames:
+                        out += frames
+                    stale = True
+                    continue
+            self._dispatch(frame, sync_id, now_us, out)
+            stale = True
         if ignored:
             self.frames_ignored += ignored
 
@@ -1581,18 +1582,20 @@ class EposDrive:
 
     def _refresh_tick_parameters(self, revision: int) -> None:
         """Re-read the stored values the 10 kHz tick uses (after any change of the store, ``store.revision``)."""
+        # The values derive from these alone: most changes of the store are elsewhere, or of 0x2030 only (a
+        # cyclic host's every RxPDO), which is read on its own.
+        current = self._read_current_set_value()
+        if current != self._tick_current_raw:
+            self._current_set_value_a = ma_to_a(int(current))
+            self._tick_current_raw = current
         raw = self._read_tick_values()
-        old = self._tick_raw
-        # The values derive from these alone: most changes of the store are elsewhere, or of 0x2030 only.
-        if raw != old:
-            if old is None or raw[1:] != old[1:]:
-                _, mode, sync, peak, continuous, thermal = raw
-                self._mode_value = int(mode)
-                self._sync_can_id = int(sync) & 0x7FF
-                self._peak_current_a = ma_to_a(int(peak))
-                self._continuous_current_a = ma_to_a(int(continuous))
-                self._thermal_time_constant_s = hundred_ms_to_s(int(thermal))
-            self._current_set_value_a = ma_to_a(int(raw[0]))
+        if raw != self._tick_raw:
+            mode, sync, peak, continuous, thermal = raw
+            self._mode_value = int(mode)
+            self._sync_can_id = int(sync) & 0x7FF
+            self._peak_current_a = ma_to_a(int(peak))
+            self._continuous_current_a = ma_to_a(int(continuous))
+            self._thermal_time_constant_s = hundred_ms_to_s(int(thermal))
             self._tick_raw = raw
         self._tick_revision = revision
 

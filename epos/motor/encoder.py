@@ -63,6 +63,8 @@ class IncrementalEncoder:
         As given.
     counts_per_turn : int
         Quadcounts per shaft turn, 4 * lines (2000 for 500 lines).
+    counts_per_rad : float
+        counts_per_turn / (2 pi), the factor :meth:`count` floors the angle with.
 
     Raises
     ------
@@ -82,14 +84,14 @@ class IncrementalEncoder:
     the count just below angle 0 is -1, so quantisation is the same on both sides of zero.
     """
 
-    __slots__ = ("lines", "inverted", "counts_per_turn", "_counts_per_rad")
+    __slots__ = ("lines", "inverted", "counts_per_turn", "counts_per_rad")
 
     def __init__(self, lines: int = 500, inverted: bool = False) -> None:
         _require_positive_int("lines", lines)
         self.lines = lines
         self.inverted = inverted
         self.counts_per_turn = 4 * lines
-        self._counts_per_rad = self.counts_per_turn / _TWO_PI
+        self.counts_per_rad = self.counts_per_turn / _TWO_PI
 
     def count(self, angle_rad: float) -> int:
         """Unwrapped quadcount for a shaft angle.
@@ -104,7 +106,7 @@ class IncrementalEncoder:
         int
             floor(angle * cpt / 2 pi), negated when inverted.
         """
-        counts = math.floor(angle_rad * self._counts_per_rad)
+        counts = math.floor(angle_rad * self.counts_per_rad)
         return -counts if self.inverted else counts
 
     def position_actual_qc(self, angle_rad: float) -> int:
