@@ -670,12 +670,12 @@ class EposDrive:
 
     def _on_controlword(self, _sub: int, value: int | bytes) -> None:
         """0x6040 written: the state machine latches it, then the modes see it (one listener, in this order)."""
-        controlword = int(value)
+        controlword = value if type(value) is int else int(value)  # an RxPDO's field is an int already
         sm = self.state_machine
         sm.write_controlword(controlword)
         # The modes latch the edges of bit 4 between writes (profile position takes bits 5 and 6 with its edge): a
         # write that leaves bit 4 as each of them saw it last changes nothing in them (a cyclic host's every write).
-        bit4 = bool(controlword & 0x0010)
+        bit4 = (controlword & 0x0010) != 0
         if (
             self.profile_position.controlword_bit4 is not bit4
             or self.homing.controlword_bit4 is not bit4

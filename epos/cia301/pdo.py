@@ -511,11 +511,13 @@ class PdoService:
                 return
             # EPOS2-UNCONFIRMED: no source says what the EPOS2 does with a longer RxPDO; CiA 301
             # allows using the first bytes (chosen here) or signalling 0x8220.
-            payload = bytes(data[:size])
+            # A payload of the mapping's length is the frame's bytes themselves (bytes are immutable).
+            payload = data if len(data) == size and type(data) is bytes else bytes(data[:size])
             if synchronous:
                 # Double buffer: the newest frame of this SYNC window wins, in receive order.
                 sync_rx = self._sync_rx
-                sync_rx.pop(number, None)
+                if sync_rx:
+                    sync_rx.pop(number, None)
                 sync_rx[number] = payload
             else:
                 self._latched.append(_RxData(number, payload))

@@ -301,3 +301,20 @@ def test_position_actual_is_the_encoders_count_wrapped(inverted: bool, angle: fl
     count = drive.encoder.count(angle) - offset_qc
     assert drive.position_actual_qc() == (count + 2**31) % 2**32 - 2**31
 
+
+
+def test_a_repeated_rxpdo_moves_to_the_end_of_the_receive_order_and_a_long_one_is_cut() -> None:
+    drive, t = _two_rpdos()
+    written: list[tuple[int, int]] = []
+    drive.store.add_listener(0x2030, lambda _sub, value: written.append((0x2030, int(value))))
+    drive.store.add_listener(0x6410, lambda _sub, value: written.append((0x6410, int(value))))
+    for frame in (
+        CanFrame(0x201, bytes([0x0F, 0x00, 0x01, 0x00])),
+        CanFrame(0x301, bytes([0x00, 0x00, 0x05, 0x00, 0xAA, 0xBB])),  # longer than its mapping: the first 4 bytes
+        CanFrame(0x201, bytes([0x0F, 0x00, 0x02, 0x00, 0xCC])),  # the newest of RxPDO 1, now after RxPDO 2
+    ):
+        drive.pdo.receive_operational(CanFrame(frame.can_id, frame.data, timestamp_us=t))
+    assert list(drive.pdo._sync_rx.items()) == [(2, bytes([0x00, 0x00, 0x05, 0x00])), (1, bytes([0x0F, 0x00, 0x02, 0x00]))]
+    drive.receive(CanFrame(SYNC_ID, b"", timestamp_us=t))
+    drive.advance(t)
+    assert written == [(0x6410, 5), (0x2030, 2)]
