@@ -245,9 +245,9 @@ class ObjectStore:
         dropped and the next one written; another exception propagates, as there.
 
         For the PDO service, which applies the same RxPDO at every SYNC: what ``write_checked`` derives from each
-        entry (its key, its limits) is derived once, and an RxPDO of one or two fields is written without a call per
-        field; validators and listeners are looked up at each call, as there. The values must be ``int`` (a struct's
-        unpacking), whose limits ``write_checked`` checks.
+        entry (its key, its limits) is derived once, and the fields are written inline, without a call each (two
+        fields, the usual RxPDO, without a loop either); validators and listeners are looked up at each call, as
+        there. The values must be ``int`` (a struct's unpacking), whose limits ``write_checked`` checks.
         """
         fields = []
         for entry in entries:
