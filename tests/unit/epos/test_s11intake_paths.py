@@ -318,3 +318,13 @@ def test_a_repeated_rxpdo_moves_to_the_end_of_the_receive_order_and_a_long_one_i
     drive.receive(CanFrame(SYNC_ID, b"", timestamp_us=t))
     drive.advance(t)
     assert written == [(0x6410, 5), (0x2030, 2)]
+
+
+def test_stored_getter_reads_the_stored_value_live() -> None:
+    store = EposDrive(1).store
+    read = store.stored_getter(0x2030)
+    store.set(0x2030, 0, 42)
+    assert read() == 42
+    assert store.stored_getter(0x6041)() == store.stored(0x6041)  # the stored statusword, not its reader's value
+    with pytest.raises(KeyError):
+        store.stored_getter(0x2030, 9)
