@@ -327,7 +327,7 @@ class Scheduler:
         self._latch_states: tuple[Callable[[], tuple[object, object]], ...] | None = (
             tuple(states) if known else None  # type: ignore[arg-type]
         )
-        self._latch_memo: tuple[int, tuple[tuple[object, object], ...], dict[tuple[Any, ...], bool]] | None = None
+        self._latch_memo: tuple[int, list[object], dict[tuple[Any, ...], bool]] | None = None
         # A timed medium's recipients per sender, taken once: (node ID, receive, latches_only) of every drive but
         # the sender (by node ID), or of every drive (a frame from outside, an error frame: _timed_everyone).
         everyone = tuple(zip(self._node_ids, self._receivers, checks))
@@ -588,8 +588,9 @@ class Scheduler:
         memo = self._latch_memo
         ticks = self._ticks
         if memo is None or memo[0] != ticks:
-            now = tuple(state() for state in states)
-            if memo is None or any(a[0] is not b[0] or a[1] is not b[1] for a, b in zip(memo[1], now)):
+            # The drives' states as one flat list of their objects, compared object by object (is).
+            now = [part for state in states for part in state()]
+            if memo is None or len(now) != len(memo[1]) or not all(map(operator.is_, memo[1], now)):
                 memo = (ticks, now, {})
             else:
                 memo = (ticks, memo[1], memo[2])
@@ -804,7 +805,24 @@ class Scheduler:
         drives, which only count or latch them (the stretch's last tick's frames follow as its own step c)."""
         made = group.first_tick_frames
         group.first_tick_frames = []
-        self._send_made(made, t_us)
+        # _send_made(made, t_us) and its _send written out (past_made is for the ideal medium only): the same steps.
+        if not self._made_in_order:
+            made = sorted(made, key=_first)
+        index_of = self._index_of
+        produced = [
+            (index_of[node_id], frame if frame.timestamp_us == t_us else restamped(frame, t_us))
+            for node_id, frame in made
+        ]
+        sink = self.sink
+        monitor = self.monitor
+        for _, frame in produced:
+            self._frames_out += 1
+            self._queued += 1
+            if monitor is not None:
+                monitor(frame)
+            if sink is not None:
+                sink(frame)
+        self._echo = produced
         echo = self._echo
         self._echo = []
         others = self._others
