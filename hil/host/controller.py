@@ -1169,7 +1169,8 @@ class CyclicController:
         next_us = None
         if ahead and isinstance(self._pacer, _Lockstep) and self._pacer.start_us is not None:
             next_us = self._pacer.start_us + (k + 1) * self.period_us
-        with self._batch(next_us):
+        deferred = self._deferred  # (_batch(next_us) written out)
+        with contextlib.nullcontext() if deferred is None else deferred() if next_us is None else deferred(next_us):
             for drive, ma in zip(self._pdos, setpoint):
                 drive.send(ma)
         self.cycle = k + 1
@@ -1302,11 +1303,6 @@ class CyclicController:
                     raise
         self.record = rows.record()
         return self.record
-
-    def _batch(self, until_us: int | None = None) -> Any:
-        if self._deferred is None:
-            return contextlib.nullcontext()
-        return self._deferred() if until_us is None else self._deferred(until_us)
 
     def _safe_stop(self) -> None:
         """Best effort after a failed cycle: 0 mA to every drive, applied by one SYNC."""

@@ -43,6 +43,7 @@ from collections.abc import Callable
 from typing import Any
 
 import canopen
+from canopen.network import NodeScanner
 
 from epos.frames import CanFrame, new_frame
 
@@ -54,6 +55,10 @@ __all__ = ["DEFAULT_SETTLE_LIMIT_US", "LockstepLookAheadError", "LockstepNetwork
 #: Simulated time a send may take on a timed medium before :class:`LockstepSettleError` (100 ms: some
 #: 200 SDO round trips at 1 Mbit/s).
 DEFAULT_SETTLE_LIMIT_US = 100_000
+
+#: canopen's node scanner, whose ``on_message_received`` only appends a node ID it has not found yet: the hand-over
+#: skips its call for a node ID in its ``nodes`` (a scanner of another type is always called).
+_NodeScanner = NodeScanner
 
 
 class LockstepSettleError(RuntimeError):
@@ -323,12 +328,15 @@ class LockstepNetwork(canopen.Network):
         RuntimeError
             If a window is open already, or inside a :meth:`deferred` block.
         """
-        until = check_whole_ticks("until_us", until_us, self.scheduler.tick_us)
+        scheduler = self.scheduler
+        until = until_us
+        if type(until) is not int or until < 0 or until % scheduler.tick_us:  # the check, with its errors
+            until = check_whole_ticks("until_us", until_us, scheduler.tick_us)
         if self._window_until_us is not None:
             raise RuntimeError(f"a look-ahead window up to {self._window_until_us} us is open already")
         if self._deferred is not None:
             raise RuntimeError("look_ahead inside a deferred block: the promise is for the next plain send")
-        if until < self.now_us:
+        if until < scheduler.now_us:  # now_us: the scheduler's, no window being open
             raise ValueError(f"until_us = {until} us lies before now_us = {self.now_us} us")
         if not self._timed:
             self._ahead_until_us = until
@@ -418,16 +426,10 @@ class LockstepNetwork(canopen.Network):
             of ticks.
         """
         if self._deferred is None:  # an outer block: its value counts
-            self._deferred_until_us = (
-                None if until_us is None else check_whole_ticks("until_us", until_us, self.scheduler.tick_us)
-            )
+            if until_us is not None and (type(until_us) is not int or until_us < 0 or until_us % self.scheduler.tick_us):
+                until_us = check_whole_ticks("until_us", until_us, self.scheduler.tick_us)  # with its errors
+            self._deferred_until_us = until_us
         return self._deferral
-
-    def _begin_deferral(self) -> bool:
-        if self._deferred is not None:
-            return False  # already deferring: the outer block runs the simulation
-        self._deferred = []
-        return True
 
     def _end_deferral(self, run: bool) -> None:
         frames, self._deferred = self._deferred, None
@@ -486,11 +488,32 @@ class LockstepNetwork(canopen.Network):
 
     def _deliver(self, frame: CanFrame) -> None:
         """The scheduler's sink: a drive's frame to the host (:meth:`_hand_over`), or, inside a look-ahead window,
-        held if it was made at or after the host's time."""
+        held if it was made at or after the host's time.
+
+        :meth:`_hand_over` written out for the ideal medium while ``notify`` is canopen's own (the six TxPDOs of a
+        cyclic host's SYNC come here): the same steps in the same order."""
         if self._window_until_us is not None and frame.timestamp_us >= self._host_us:
             self._held.append(frame)  # made after the host's time: handed over when the host has passed it
             return
-        self._hand_over(frame)
+        if self._timed or not self._notify_inline:
+            self._hand_over(frame)
+            return
+        received = self.received
+        received.append(frame)
+        if len(received) > self._log_capacity:
+            self.received_dropped += self._trim(received)
+        for tap in self.taps:
+            tap(frame)
+        can_id = frame.can_id
+        subscribers = self.subscribers
+        if can_id in subscribers:
+            data = bytearray(frame.data)
+            timestamp = frame.timestamp_us * 1e-6
+            for callback in subscribers[can_id]:
+                callback(can_id, data, timestamp)
+        scanner = self.scanner
+        if type(scanner) is not _NodeScanner or (can_id & 0x7F) not in scanner.nodes:
+            scanner.on_message_received(can_id)  # (canopen's scanner: nothing to do for a node it has found)
 
     def _hand_over(self, frame: CanFrame) -> None:
         """A drive's frame to the host: :attr:`received`, :attr:`taps` (ideal medium), canopen."""
@@ -509,7 +532,9 @@ class LockstepNetwork(canopen.Network):
                 timestamp = frame.timestamp_us * 1e-6
                 for callback in subscribers[can_id]:
                     callback(can_id, data, timestamp)
-            self.scanner.on_message_received(can_id)
+            scanner = self.scanner
+            if type(scanner) is not _NodeScanner or (can_id & 0x7F) not in scanner.nodes:
+                scanner.on_message_received(can_id)  # (canopen's scanner: nothing to do for a node it has found)
         else:
             self.notify(frame.can_id, bytearray(frame.data), frame.timestamp_us * 1e-6)
 
@@ -543,7 +568,12 @@ class _Deferral:
         self._outer: list[bool] = []
 
     def __enter__(self) -> None:
-        self._outer.append(self._network._begin_deferral())
+        network = self._network
+        if network._deferred is None:  # an outer block: the frames queue until its end
+            network._deferred = []
+            self._outer.append(True)
+        else:
+            self._outer.append(False)  # already deferring: the outer block runs the simulation
 
     def __exit__(self, exc_type: object, exc: object, traceback: object) -> None:
         if self._outer.pop():
