@@ -545,9 +545,11 @@ class Scheduler:
         """
         if self.medium is not None:
             raise ValueError("run_ahead is for the ideal medium")
-        target = check_whole_ticks("t_us", t_us, self.tick_us)
-        if target < self._now_us:
-            raise ValueError(f"t_us = {target} us lies before now_us = {self._now_us} us")
+        target = t_us
+        if type(target) is not int or target < self._now_us or target % self.tick_us:  # the checks, with their errors
+            target = check_whole_ticks("t_us", t_us, self.tick_us)
+            if target < self._now_us:
+                raise ValueError(f"t_us = {target} us lies before now_us = {self._now_us} us")
         quiet = self._quiet_group is not None
         if quiet and target > self._now_us:
             wait_ready = self._wait_ready

@@ -52,6 +52,7 @@ wall-clock threads.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 import operator
 import struct
@@ -365,9 +366,12 @@ class _Rows:
             return
         rows = slice(self._done, self._done + count)
         rec = self._record
-        for table, spans in self._layout:
+        for (table, spans), width in zip(self._layout, self._widths):
             target_dtype = getattr(rec, spans[0][0]).dtype
-            values = np.array(getattr(self, table), dtype=target_dtype)
+            # The table's values in row order, converted one by one as np.array(table, dtype) converts them (its
+            # rows are all of the table's width: append checks), without its look at the nesting.
+            values = np.fromiter(_chain(getattr(self, table)), dtype=target_dtype, count=count * width)
+            values = values.reshape(count, width)
             for name, first, last, m in spans:
                 getattr(rec, name)[rows] = values[:, first] if m is None else values[:, first:last]
             setattr(self, table, [])
@@ -377,6 +381,10 @@ class _Rows:
         """The cycles so far (a view of the first rows of the run's record)."""
         self._flush()
         return self._record if self._done == len(self._record) else self._record.truncated(self._done)
+
+
+#: The items of a table's rows, one after the other (_Rows._flush).
+_chain = itertools.chain.from_iterable
 
 
 def _flat_floats(values: Any) -> list[float]:
@@ -1092,7 +1100,10 @@ class CyclicController:
         # 2. Joint state from the TxPDOs (the values canopen holds, each frame decoded once).
         statusword, position_qc, velocity_rpm, current_actual = self._actuals()
         if self.stop_on_fault:
-            self._check_states(k, t_s, statusword, received, before)
+            for sw in statusword:  # _check_states only for a drive not in Operation Enabled (its first check, inline)
+                if sw & 0x006F != 0x0027:
+                    self._check_states(k, t_s, statusword, received, before)
+                    break
         if self.velocity_window > 1 or self._tx_velocity is None:
             speeds_rpm: Sequence[float] = self._windowed_rpm(position_qc, bus_time_s, plan.counts_per_turn)
         else:

@@ -152,3 +152,31 @@ def test_look_ahead_and_deferred_check_their_times_as_before() -> None:
             network.sync.transmit()
         assert network.now_us == now and network._deferred is not None
     assert network.now_us == now + 1000 and network._deferred is None
+
+
+def test_run_ahead_checks_its_time_as_before() -> None:
+    from epos import EposDrive
+
+    scheduler = Scheduler([EposDrive(1)])
+    scheduler.run_until(500)
+    with pytest.raises(ValueError, match="whole number"):
+        scheduler.run_ahead(1050, 600)
+    with pytest.raises(ValueError, match="before now_us"):
+        scheduler.run_ahead(400, 400)
+    with pytest.raises(ValueError, match="not be negative"):
+        scheduler.run_ahead(-100, 0)
+    with pytest.raises(TypeError):
+        scheduler.run_ahead(1000.0, 600)  # type: ignore[arg-type]
+    assert scheduler.now_us == 500
+    scheduler.run_ahead(np.int64(1000), 1000)  # any integer type
+    assert scheduler.now_us == 1000 and type(scheduler.now_us) is int
+
+
+def test_a_drive_out_of_operation_enabled_stops_the_run_with_its_state() -> None:
+    from hil.host.controller import ControllerError
+
+    controller, _, _ = _platform(False)
+    controller.run(cycles=3)
+    controller.nodes[1].sdo[0x6040].raw = 0x0007  # node 2: Switched On (disable operation) over SDO
+    with pytest.raises(ControllerError, match="node 2: cycle 0 .* SWITCHED_ON"):
+        controller.run(cycles=3)
