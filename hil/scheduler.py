@@ -591,7 +591,9 @@ class Scheduler:
         ticks = self._ticks
         if memo is None or memo[0] != ticks:
             # The drives' states as one flat list of their objects, compared object by object (is).
-            now = [part for state in states for part in state()]
+            now: list[object] = []
+            for state in states:
+                now += state()
             if memo is None or len(now) != len(memo[1]) or not all(map(operator.is_, memo[1], now)):
                 memo = (ticks, now, {})
             else:

@@ -180,3 +180,17 @@ def test_a_drive_out_of_operation_enabled_stops_the_run_with_its_state() -> None
     controller.nodes[1].sdo[0x6040].raw = 0x0007  # node 2: Switched On (disable operation) over SDO
     with pytest.raises(ControllerError, match="node 2: cycle 0 .* SWITCHED_ON"):
         controller.run(cycles=3)
+
+
+@pytest.mark.parametrize("node", [1, 2, 3])
+def test_latched_only_looks_again_when_one_drives_state_changed(node: int) -> None:
+    # Its memo compares every drive's latch_state objects, the first's and the last's included.
+    controller, cosim, _ = _platform(False)
+    scheduler = controller.network.scheduler
+    frame = CanFrame(0x200 + node, bytes(8))
+    assert scheduler.latched_only(frame) is True  # a synchronous RxPDO: latched
+    controller.nodes[node - 1].sdo[0x1400][2].raw = 255  # that drive's first RxPDO made asynchronous
+    assert scheduler.latched_only(frame) is False
+    assert scheduler.latched_only(frame) == all(d.latches_only(frame) for d in cosim.drives)
+    controller.nodes[node - 1].sdo[0x1400][2].raw = 1
+    assert scheduler.latched_only(frame) is True
