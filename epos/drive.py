@@ -240,6 +240,8 @@ _POSITION_MODES = frozenset(
 _SOFT_LIMIT_MODES = frozenset({_MODE_POSITION, _MODE_PROFILE_POSITION, _MODE_INTERPOLATED_POSITION})
 _VELOCITY_MODES = frozenset({_MODE_VELOCITY, _MODE_PROFILE_VELOCITY})
 _RAMP_STATES = frozenset({_ST_QUICK_STOP_ACTIVE, _ST_FAULT_REACTION_ACTIVE_ENABLED})
+_INT32_HALF = 1 << 31  # wrap_int32 (epos.motor.encoder), written out in _one_khz_current
+_INT32_SPAN = 1 << 32
 # The regulator parameter sets whose gains (not the feed-forward factors) must not be negative.
 _GAIN_INDICES = (
     ODIndex.CURRENT_CONTROL_PARAMETER_SET,
@@ -1193,8 +1195,23 @@ class EposDrive:
                     f"node {self.node_id}: a quiet stretch ran past t = {passed_us} us without that millisecond's "
                     "1 kHz tasks (quiet_whole_ms)"
                 )
-        self.state_machine.take_time(last_us)
-        self.pdo.take_time(last_us, self.nmt.state is _NMT_OPERATIONAL)
+        # The state machine's and the PDO service's take_time, written out for the usual case (Operation Enabled, time
+        # going forward); their own methods for the rest (and their errors).
+        sm = self.state_machine
+        taken_us = sm._now_us
+        if sm._state is _ST_OPERATION_ENABLED and taken_us is not None and taken_us <= last_us:
+            sm._now_us = last_us
+            if sm._command_pending:  # a latched controlword that changes nothing (settled_through): consumed
+                sm._command_pending = False
+                sm._fault_reset_edge = False
+        else:
+            sm.take_time(last_us)
+        pdo = self.pdo
+        if self.nmt.state is _NMT_OPERATIONAL and pdo._now_us <= last_us:
+            pdo._now_us = last_us
+            pdo._operational = True
+        else:
+            pdo.take_time(last_us, self.nmt.state is _NMT_OPERATIONAL)
         motor = self.motor
         motor.current_a = current_a
         motor.omega_rad_s = omega_rad_s
@@ -1560,9 +1577,26 @@ class EposDrive:
         """:meth:`_one_khz` where :meth:`_passes_whole_ms` let a stretch pass the millisecond powered: Operation Enabled,
         current mode running, no digital inputs nor limit-switch latch, the supply in the window it was in. What
         `_one_khz` does then, without what changes nothing: the supply check reports nothing new, and `_slow_step`
-        takes its current-mode branch (0x2030 is the current loop's own demand)."""
-        count = self.encoder.count(angle_rad)
-        self.velocity_meter.update(count)
+        takes its current-mode branch (0x2030 is the current loop's own demand). The encoder's count and the velocity
+        meter's update are written out (the same integer arithmetic, :mod:`epos.motor.encoder`'s), the meter's own
+        method kept for a first sample."""
+        encoder = self.encoder
+        count = math.floor(angle_rad * encoder.counts_per_rad)  # IncrementalEncoder.count
+        if encoder.inverted:
+            count = -count
+        meter = self.velocity_meter
+        previous = meter._previous_count
+        if previous is None:
+            meter.update(count)
+        else:  # VelocityMeter.update: wrap_int32 of the difference, then the quotients truncated toward zero
+            meter._previous_count = count
+            delta = (count - previous + _INT32_HALF) % _INT32_SPAN - _INT32_HALF
+            period_us = meter.period_us
+            numerator = delta * 60_000_000
+            denominator = meter.counts_per_turn * period_us
+            meter.rpm = numerator // denominator if numerator >= 0 else -(-numerator // denominator)
+            numerator = delta * 1_000_000
+            meter.qc_per_s = numerator // period_us if numerator >= 0 else -(-numerator // period_us)
         self._slow_sample += 1
         position_rad = (count - self._position_offset_qc) * self._rad_per_qc
         self.position_actual_rad = position_rad
