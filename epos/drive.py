@@ -933,8 +933,9 @@ class EposDrive:
                 return 0  # frames stamped later (the tick runs the ordinary way; they wait as they would)
         if self._quick_stop_ramp is not None:
             return 0
+        # `nmt.commands_pending or sdo.has_work or emcy.pending`, their looks written out (three calls less)
         sdo = self.sdo
-        if self.nmt.commands_pending or sdo.has_work or self.emcy.pending:
+        if self.nmt._pending or sdo._requests or sdo._transfer is not None or self.emcy._pending:
             return 0
         revision = self.store.revision
         if revision != self._tick_revision:
@@ -1003,7 +1004,19 @@ class EposDrive:
             ticks = 1
         if ticks <= 0:
             return 0
-        if not sm.settled_through(now_us, now_us + (ticks - 1) * TICK_US):
+        # `sm.settled_through`, written out for the usual case: Operation Enabled (neither deferring nor unsettled),
+        # time going forward, no controlword latched or one found idle before (a cyclic host's rewrite).
+        taken_us = sm._now_us
+        if (
+            state is _ST_OPERATION_ENABLED
+            and taken_us is not None
+            and taken_us <= now_us
+            and (not sm._command_pending or sm._idle_commands.get((state, sm._controlword)) is True)
+        ):
+            deadline_us = sm._deadline_us
+            if deadline_us is not None and deadline_us <= now_us + (ticks - 1) * TICK_US:
+                return 0
+        elif not sm.settled_through(now_us, now_us + (ticks - 1) * TICK_US):
             return 0
         if not self.pdo.idle_through(self.nmt.state is _NMT_OPERATIONAL, _QUIET_STABLE_OBJECTS):
             return 0
@@ -1014,8 +1027,13 @@ class EposDrive:
         i2t = self.i2t
         controller = self.current_controller
         # Powered, the tick's limit_a caches the decay for the time constant first; off, update uses the cached.
-        decay = i2t.decay_for(self._thermal_time_constant_s) if powered else i2t.decay
-        kp, ki_t = controller.sample_gains
+        # (`decay_for` and `sample_gains` written out where the decay is cached for the time constant already)
+        if powered:
+            tau_s = self._thermal_time_constant_s
+            decay = i2t._decay if tau_s == i2t._tau_s else i2t.decay_for(tau_s)
+        else:
+            decay = i2t._decay  # the `decay` property
+        kp, ki_t = controller._kp_v_per_a, controller._ki_t_v_per_a
         # The constants (columns 1-14, and a free shaft's from 30 on) are written again only when the row or one of
         # the objects they come from is another one (float objects are immutable, and the motor's coefficients are
         # fixed when it is made); the caller hands each drive its own row each time, and the kernels leave the

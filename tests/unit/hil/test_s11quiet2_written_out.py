@@ -81,12 +81,12 @@ def _bench(quiet: bool) -> tuple[LockstepNetwork, list[EposDrive], list[BaseNode
     return network, drives, nodes, cosim
 
 
-def _cycles(network: LockstepNetwork, nodes: list[BaseNode402], count: int) -> None:
+def _cycles(network: LockstepNetwork, nodes: list[BaseNode402], count: int, words: tuple[int, ...] = (0x000F,)) -> None:
     for cycle in range(count):
         start_us = network.now_us
         for j, node in enumerate(nodes):
             rpdo = node.rpdo[1]
-            rpdo[0x6040].raw = 0x000F
+            rpdo[0x6040].raw = words[cycle % len(words)]
             rpdo[0x2030].raw = round(300 * math.sin(0.2 * cycle + j))
             rpdo.transmit()
         network.sync.transmit()
@@ -100,11 +100,22 @@ def _services(drive: EposDrive) -> dict[str, Any]:
     return state
 
 
-def test_quiet_stretches_take_the_time_as_the_ticks_one_by_one(monkeypatch: pytest.MonkeyPatch) -> None:
+# Enable Operation again and again (the written-out paths); then with Disable Operation and Enable Operation between
+# (commands that change the state: the written-out settled_through must not take them for idle ones).
+_WORDS = {"steady": (0x000F,), "switching": (0x000F, 0x000F, 0x0007, 0x0007, 0x000F, 0x000F, 0x000F, 0x000F)}
+
+
+@pytest.mark.parametrize("words", list(_WORDS))
+def test_quiet_stretches_take_the_time_as_the_ticks_one_by_one(monkeypatch: pytest.MonkeyPatch, words: str) -> None:
     results = []
     for quiet in (True, False):
-        calls = {"sm": 0, "pdo": 0}
+        calls = {"sm": 0, "pdo": 0, "settled": 0}
         sm_take, pdo_take = DeviceStateMachine.take_time, PdoService.take_time
+        sm_settled = DeviceStateMachine.settled_through
+
+        def settled_counted(self: Any, *args: Any, _settled: Any = sm_settled) -> bool:
+            calls["settled"] += 1
+            return bool(_settled(self, *args))
 
         def sm_counted(self: Any, *args: Any, _take: Any = sm_take) -> None:
             calls["sm"] += 1
@@ -119,6 +130,7 @@ def test_quiet_stretches_take_the_time_as_the_ticks_one_by_one(monkeypatch: pyte
         with monkeypatch.context() as patch:
             patch.setattr(DeviceStateMachine, "take_time", sm_counted)
             patch.setattr(PdoService, "take_time", pdo_counted)
+            patch.setattr(DeviceStateMachine, "settled_through", settled_counted)
             passes = [0]
             for drive in drives:
                 end = drive.end_quiet_ticks
@@ -129,7 +141,7 @@ def test_quiet_stretches_take_the_time_as_the_ticks_one_by_one(monkeypatch: pyte
 
                 drive.end_quiet_ticks = end_counted  # type: ignore[method-assign]
             cosim._quiet_drives_plan = None  # the plan binds end_quiet_ticks again
-            _cycles(network, nodes, 12)
+            _cycles(network, nodes, 16, _WORDS[words])
         for drive in drives:
             assert drive.state_machine.state is State402.OPERATION_ENABLED
         frames = [(f.timestamp_us, f.can_id, bytes(f.data)) for f in network.received]  # the drives' frames, stamped
@@ -138,6 +150,9 @@ def test_quiet_stretches_take_the_time_as_the_ticks_one_by_one(monkeypatch: pyte
         if quiet:
             if passes[0] == 0:
                 pytest.skip("no quiet stretch ran (quiet stretches off)")
-            assert calls == {"sm": 0, "pdo": 0}  # the written-out path took the time in every stretch
+            if words == "steady":  # the written-out paths asked and took the time in every stretch
+                assert calls == {"sm": 0, "pdo": 0, "settled": 0}
+            else:  # the general paths for the commands that change the state
+                assert calls["settled"] > 0
     assert results[0][0] == results[1][0]
     assert results[0][1] == results[1][1]
