@@ -1126,9 +1126,14 @@ class EposDrive:
         """The identifiers this drive does more with than count a frame as ignored, in its present state (the fixed
         NMT, error-control and SDO ones, the SYNC's, its PDOs'): :meth:`latches_only` is true for a frame on any other.
         """
-        cached = self._wanted  # _wanted_ids's own look, without its call while the store and the PDOs stay as they were
-        if cached[0] == self.store.revision and cached[1] is self.pdo.can_ids:
-            return cached[2][1]
+        # _wanted_ids's own looks, without its call while the PDOs stay as they were and the store did or its SYNC
+        # identifier (re-read by the tick's parameters for this revision, as _wanted_ids would) is the one found
+        cached = self._wanted
+        found = cached[2]
+        if cached[1] is self.pdo.can_ids:
+            revision = self.store.revision
+            if cached[0] == revision or (self._tick_revision == revision and found[0] == self._sync_can_id):
+                return found[1]
         return self._wanted_ids()[1]
 
     def latch_state(self) -> tuple[object, object]:
@@ -1136,6 +1141,12 @@ class EposDrive:
         and the looked-at identifiers (a new tuple when the SYNC COB-ID or the PDO configuration changes, whose
         lookups the PDO service rebuilds with it) and the NMT state. While both are the same objects, the same frame
         (identifier, length, flags) gets the same answer."""
+        cached = self._wanted  # _wanted_ids's own looks without its call, as in looked_at_ids
+        found = cached[2]
+        if cached[1] is self.pdo.can_ids:
+            revision = self.store.revision
+            if cached[0] == revision or (self._tick_revision == revision and found[0] == self._sync_can_id):
+                return found, self.nmt.state
         return self._wanted_ids(), self.nmt.state
 
     def latches_only(self, frame: CanFrame) -> bool:

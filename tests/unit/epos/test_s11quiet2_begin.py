@@ -101,3 +101,69 @@ def test_the_written_out_settled_look_answers_as_the_state_machine(
     for _ in range(2):  # before the idle commands are cached and after
         assert (_quiet_ticks(drive) > 0) is expected
         sm.settled_through(now, now + (granted - 1) * TICK_US)
+
+
+def _looks(drive: EposDrive, latch_first: bool) -> tuple[object, object]:
+    """looked_at_ids() and latch_state() (in either order), then what _wanted_ids() itself answers (asked after them:
+    it caches what it found)."""
+    if latch_first:
+        latch = drive.latch_state()
+        looked = drive.looked_at_ids()
+    else:
+        looked = drive.looked_at_ids()
+        latch = drive.latch_state()
+    general = drive._wanted_ids()
+    assert looked is general[1]
+    assert latch == (general, drive.nmt.state) and latch[0] is general
+    return looked, latch
+
+
+@pytest.mark.parametrize("latch_first", [False, True])
+def test_the_looked_at_identifiers_follow_the_store_the_sync_identifier_and_the_pdos(
+    monkeypatch: pytest.MonkeyPatch, latch_first: bool
+) -> None:
+    drive = _enabled_free_drive(DriveConfig(load_torque_nm=0.0))
+    store = drive.store
+    _looks(drive, latch_first)
+    calls = [0]
+    wanted_ids = drive._wanted_ids
+
+    def counted() -> tuple[int, frozenset[int]]:
+        calls[0] += 1
+        return wanted_ids()
+
+    # Another object written, the tick's parameters re-read for the new revision: answered without _wanted_ids.
+    store.set(0x2030, 0, 123)
+    drive._refresh_tick_parameters(store.revision)
+    monkeypatch.setattr(drive, "_wanted_ids", counted)
+    assert drive.looked_at_ids() is wanted_ids()[1]
+    monkeypatch.undo()
+    store.set(0x2030, 0, 124)
+    drive._refresh_tick_parameters(store.revision)
+    monkeypatch.setattr(drive, "_wanted_ids", counted)
+    assert drive.latch_state()[0] is wanted_ids()
+    assert calls[0] == 0
+    monkeypatch.undo()
+    # Written without the parameters re-read; the SYNC identifier changed, re-read or not; the PDOs' identifiers.
+    store.set(0x2030, 0, 125)
+    _looks(drive, latch_first)
+    before = drive.looked_at_ids()
+    store.set(0x1005, 0, 0x81)
+    _looks(drive, latch_first)
+    assert 0x81 in drive.looked_at_ids() and 0x80 not in drive.looked_at_ids()
+    store.set(0x1005, 0, 0x82)
+    drive._refresh_tick_parameters(store.revision)
+    _looks(drive, latch_first)
+    assert 0x82 in drive.looked_at_ids() and 0x81 not in drive.looked_at_ids()
+    store.set(0x1005, 0, 0x80)
+    drive._refresh_tick_parameters(store.revision)
+    _looks(drive, latch_first)
+    assert drive.looked_at_ids() == before
+    # An RxPDO made invalid (the PDO service's identifiers rebuilt), the parameters re-read or not
+    for index, refresh in ((0x1401, True), (0x1402, False)):
+        cob_id = int(store.get(index, 1))
+        store.sdo_write(index, 1, (cob_id | 0x8000_0000).to_bytes(4, "little"))
+        if refresh:
+            drive._refresh_tick_parameters(store.revision)
+        _looks(drive, latch_first)
+        assert cob_id & 0x7FF not in drive.looked_at_ids()
