@@ -1179,11 +1179,7 @@ class CoSimulation:
         """Whether the drives' intake at a stretch's first tick made frames, and whether every other drive only
         latches each of them (:meth:`run_quiet_ticks`, ``past_made``): asked only for the identifiers it looks at."""
         checks = self._quiet_latches
-        made: list[tuple[int, list[CanFrame]]] = []  # a loop, not a comprehension: one call less (Python 3.11)
-        for drive, node_id, _, _ in checks:
-            frames = drive.made_at_intake
-            if frames:
-                made.append((node_id, frames))
+        made = [(node_id, frames) for drive, node_id, _, _ in checks if (frames := drive.made_at_intake)]
         if not made:
             return False, True
         for _, other_id, latches_only, looked_at_ids in checks:
