@@ -107,6 +107,7 @@ from .cia402.interpolated_position import InterpolatedPositionMode, IpmLimits, d
 from .cia402.modes import IMPLEMENTED_MODES, OperationMode
 from .cia402.profile_position import PositionProfileParameters, ProfilePositionMode
 from .cia402.profile_velocity import ProfileVelocityMode
+from .cia402.state_machine import EXTRA_STATUS_BITS as _EXTRA_STATUS_BITS
 from .cia402.state_machine import POWER_STATES as _POWER_STATES
 from .cia402.state_machine import DeviceStateMachine
 from .cia402.words import State402, StatusWord
@@ -148,6 +149,11 @@ _SW_FOLLOWING_ERROR = int(StatusWord.FOLLOWING_ERROR)
 _SW_INTERNAL_LIMIT_ACTIVE = int(StatusWord.INTERNAL_LIMIT_ACTIVE)
 _SW_POSITION_REFERENCED = int(StatusWord.POSITION_REFERENCED)
 _SW_TARGET_REACHED = int(StatusWord.TARGET_REACHED)
+_SW_REMOTE = int(StatusWord.REMOTE)
+_SW_NOT_EXTRA = ~_EXTRA_STATUS_BITS
+# The state patterns `_statusword` tells the states by (``State402`` values, one per state).
+_PATTERN_OPERATION_ENABLED = State402.OPERATION_ENABLED.statusword_pattern
+_PATTERN_QUICK_STOP_ACTIVE = State402.QUICK_STOP_ACTIVE.statusword_pattern
 _MODE_BY_VALUE = {int(m): m for m in OperationMode}
 # The same for the dictionary keys the tick re-reads (`EposDrive._refresh_tick_parameters`).
 _OD_MODES_OF_OPERATION = int(ODIndex.MODES_OF_OPERATION)
@@ -447,7 +453,7 @@ class EposDrive:
         store.add_reader(ODIndex.POSITION_ACTUAL_VALUE, 0, self.position_actual_qc)
         store.add_reader(ODIndex.VELOCITY_ACTUAL_VALUE, 0, lambda: self.velocity_meter.rpm)
         store.add_reader(ODIndex.VELOCITY_SENSOR_ACTUAL_VALUE, 0, lambda: self.velocity_meter.qc_per_s)
-        store.add_reader(ODIndex.CURRENT_ACTUAL_VALUE, 0, lambda: self._to_int16_ma(self.current_sample_a))
+        store.add_reader(ODIndex.CURRENT_ACTUAL_VALUE, 0, self._current_actual_ma)
         store.add_reader(ODIndex.CURRENT_ACTUAL_VALUE_AVERAGED, 0, lambda: self._to_int16_ma(self.current_averager.current_a))
         store.add_reader(ODIndex.CURRENT_DEMAND_VALUE, 0, lambda: self._to_int16_ma(self.current_demand_a))
         store.add_reader(ODIndex.INCREMENTAL_ENCODER_1_COUNTER, 0, lambda: self.position_actual_qc() & _INT32_MASK)
@@ -493,6 +499,21 @@ class EposDrive:
         else:
             ma = a_to_ma(current_a)
         return -32768 if ma < -32768 else 32767 if ma > 32767 else ma  # max/min cost ten times as much
+
+    def _current_actual_ma(self) -> int:
+        """0x6078: ``_to_int16_ma(current_sample_a)``, its arithmetic repeated here (a TxPDO samples it at every SYNC:
+        one call instead of two); large, infinite and NaN values go through it."""
+        current_a = self.current_sample_a
+        ma = current_a * _MA_PER_A
+        if -32768.0 < ma < 32768.0:  # rounds to -32768..32768 (half away from zero): in range but 32768
+            magnitude = abs(ma)
+            whole = math.floor(magnitude)
+            if magnitude - whole >= 0.5:  # exact, as in round_half_away
+                whole += 1
+            if ma < 0:
+                return -whole
+            return 32767 if whole > 32767 else whole
+        return self._to_int16_ma(current_a)
 
     def _validate_mode(self, _sub: int, value: int | bytes) -> None:
         try:
@@ -634,11 +655,18 @@ class EposDrive:
         return int(self.store.stored(_OD_MODES_OF_OPERATION))
 
     def _statusword(self) -> int:
-        extra = _SW_INTERNAL_LIMIT_ACTIVE if self.i2t.active else 0
+        """0x6041: the state machine's bits, bit 9 in NMT Operational, and the drive's and the running mode's bits.
+
+        What ``state_machine.statusword(remote=..., extra=...)`` returns, composed here from the state's pattern (one
+        per state, so it tells the state too) without that call's keyword arguments: a TxPDO samples it at every
+        SYNC. Bits outside ``EXTRA_STATUS_BITS`` (none of those below) go through it, which raises what it raises.
+        """
         sm = self.state_machine
+        pattern = sm.status_pattern
+        extra = _SW_INTERNAL_LIMIT_ACTIVE if self.i2t.active else 0
         if self._following_error_latched:
             extra |= _SW_FOLLOWING_ERROR
-        if sm.operation_enabled:
+        if pattern == _PATTERN_OPERATION_ENABLED:  # sm.operation_enabled
             running = self._running_mode
             if running is _MODE_PROFILE_POSITION:
                 extra |= self.profile_position.status_bits
@@ -648,13 +676,17 @@ class EposDrive:
                 extra |= self.homing.status_bits
             elif running is _MODE_INTERPOLATED_POSITION:
                 extra |= self.interpolated_position.status_bits
-        elif sm.quick_stop_active and self._quick_stop_ramp_done:
+        elif pattern == _PATTERN_QUICK_STOP_ACTIVE and self._quick_stop_ramp_done:  # sm.quick_stop_active
             # EPOS2-UNCONFIRMED: target reached (bit 10) shown once the quick-stop ramp has ended, as
             # CiA 402 does for quick-stop option codes that stay in Quick Stop Active.
             extra |= _SW_TARGET_REACHED
         if self.position_referenced:
             extra |= _SW_POSITION_REFERENCED
-        return sm.statusword(remote=self.nmt.state is _NMT_OPERATIONAL, extra=extra)
+        if extra & _SW_NOT_EXTRA:
+            return sm.statusword(remote=self.nmt.state is _NMT_OPERATIONAL, extra=extra)
+        if self.nmt.state is _NMT_OPERATIONAL:
+            return pattern | extra | _SW_REMOTE
+        return pattern | extra
 
     def _position_demand_qc(self) -> int:
         """0x6062: the demand of the position regulator (the actual position outside the position modes)."""

@@ -79,6 +79,11 @@ class _Blank:
     __slots__ = CanFrame.__slots__
 
 
+#: The blank :func:`new_frame` fills: for a maker of many frames (a synchronous TPDO's) that fills one inline the same
+#: way, every slot set, then its ``__class__`` set to CanFrame.
+FrameBlank = _Blank
+
+
 def new_frame(
     can_id: int, data: bytes, rtr: bool, extended: bool, dlc: int | None, timestamp_us: int, error: bool
 ) -> CanFrame:

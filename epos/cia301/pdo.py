@@ -43,7 +43,7 @@ from canopen_dict.indices import ODIndex, PdoCommunicationSub
 from canopen_dict.spec import EntrySpec, Value
 
 from ..errors import ConfigError, DictionaryError
-from ..frames import CanFrame, is_restricted_can_id, new_frame
+from ..frames import CanFrame, FrameBlank, is_restricted_can_id, new_frame
 from ..objdict import ObjectStore
 from .nmt import NmtState
 from .sdo_abort import SdoAbort, SdoAbortError
@@ -204,6 +204,52 @@ def _sampler(codec: _TxCodec, getters: Sequence[Callable[[], Value]]) -> Callabl
         a, b, c, d = getters
         return lambda: packed((a(), b(), c(), d()))
     return lambda: packed([*map(call, getters)])
+
+
+def _sync_sender(
+    tpdo: Tpdo, codec: _TxCodec, getters: Sequence[Callable[[], Value]], sample: Callable[[], bytes]
+) -> Callable[[int], CanFrame]:
+    """A function of the SYNC's time that samples ``tpdo`` (``sample``: its `_sampler`), keeps the payload as its
+    ``last_data`` and returns the frame ``new_frame(can_id, data, False, False, None, now_us, False)``.
+
+    For the usual mapping (two getters, one struct) the getters are called and packed, and the frame's slots filled,
+    in the function itself (two calls fewer a TPDO and SYNC); every other mapping calls ``sample`` and ``new_frame``.
+    The CAN-ID is the TPDO's now: the functions are made again when the PDO parameters are read (`_bind_getters`).
+    """
+    can_id = tpdo.can_id
+    pack, formats = codec.pack, codec.formats
+    if len(getters) == 2 and pack is not None:
+        a, b = getters
+        blank, frame_class = FrameBlank, CanFrame
+
+        def send_two(now_us: int) -> CanFrame:
+            first, second = a(), b()
+            try:
+                data = pack(first, second)  # type: ignore[misc]
+            except struct.error:  # as the sampler does: int.to_bytes, which raises what it always raised
+                data = b"".join(
+                    value.to_bytes(size, "little", signed=signed)  # type: ignore[union-attr]
+                    for value, (size, signed) in zip((first, second), formats)
+                )
+            tpdo.last_data = data
+            frame = blank()  # new_frame, inline
+            frame.can_id = can_id
+            frame.data = data
+            frame.rtr = False
+            frame.extended = False
+            frame.dlc = None
+            frame.timestamp_us = now_us
+            frame.error = False
+            frame.__class__ = frame_class  # type: ignore[assignment]
+            return frame  # type: ignore[return-value]
+
+        return send_two
+
+    def send(now_us: int) -> CanFrame:
+        tpdo.last_data = data = sample()
+        return new_frame(can_id, data, False, False, None, now_us, False)
+
+    return send
 
 
 @dataclass(slots=True)
@@ -418,7 +464,7 @@ class PdoService:
         # Per TPDO the function that samples its payload (`_sampler`), and the synchronous TPDOs with their CAN-IDs
         # and those functions; bound again when the store's readers change (`_bind_getters`).
         self._tx_samplers: tuple[Callable[[], bytes], ...] = ()
-        self._sync_tx: tuple[tuple[Tpdo, int, Callable[[], bytes]], ...] = ()
+        self._sync_tx: tuple[Callable[[int], CanFrame], ...] = ()  # per synchronous TPDO its `_sync_sender`
         self._getters_revision = -1
         # Per RPDO the function that applies its payload (`_applier`): every field written, in mapping order.
         self._rx_apply: tuple[Callable[[bytes], None], ...] = ()
@@ -593,9 +639,8 @@ class PdoService:
             if self._getters_revision != self._store.readers_revision:
                 self._bind_getters()
             # Sampled and sent one after the other (what `_transmit` does without an event), in number order.
-            for tpdo, can_id, sample in self._sync_tx:
-                tpdo.last_data = data = sample()
-                frames.append(new_frame(can_id, data, False, False, None, now_us, False))
+            for send in self._sync_tx:
+                frames.append(send(now_us))
         return frames
 
     def advance(self, now_us: int, operational: bool) -> list[CanFrame]:
@@ -754,11 +799,13 @@ class PdoService:
     def _bind_getters(self) -> None:
         """The functions sampling each TPDO's mapped values, for the store's readers as they are now."""
         value_getter = self._store.value_getter
-        self._tx_samplers = tuple(
-            _sampler(codec, [value_getter(*key) for key in codec.keys]) for codec in self._tx_codecs
-        )
+        getters = [[value_getter(*key) for key in codec.keys] for codec in self._tx_codecs]
+        self._tx_samplers = tuple(_sampler(codec, found) for codec, found in zip(self._tx_codecs, getters))
         self._sync_tx = tuple(
-            (tpdo, tpdo.can_id, self._tx_samplers[tpdo.number - 1]) for tpdo in self._sync_tpdos
+            _sync_sender(
+                tpdo, self._tx_codecs[tpdo.number - 1], getters[tpdo.number - 1], self._tx_samplers[tpdo.number - 1]
+            )
+            for tpdo in self._sync_tpdos
         )
         self._getters_revision = self._store.readers_revision
 

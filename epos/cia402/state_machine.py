@@ -196,7 +196,9 @@ class DeviceStateMachine:
         self._refresh_us = refresh_us
         self._measure_init_us = measure_init_us
         self._state = _ST_START
-        self._pattern = _ST_START.statusword_pattern  # a plain int, kept by `_enter`
+        # The state's statusword bits (``state.statusword_pattern``, a plain int, one per state), kept by `_enter`:
+        # read-only outside, for a caller composing the statusword itself (the drive's TxPDO sampler).
+        self.status_pattern: int = _ST_START.statusword_pattern
         self._controlword = 0
         self._command_pending = False
         self._fault_reset_edge = False
@@ -488,7 +490,7 @@ class DeviceStateMachine:
                 f"statusword extra bits 0x{extra:04X} touch bits the state machine owns "
                 f"(allowed: 0x{EXTRA_STATUS_BITS:04X})"
             )
-        value = self._pattern | extra
+        value = self.status_pattern | extra
         if remote:
             value |= _REMOTE_BIT
         return int(value)
@@ -598,7 +600,7 @@ class DeviceStateMachine:
 
     def _enter(self, state: State402, transition: int, at_us: int | None) -> None:
         self._state = state
-        self._pattern = state.statusword_pattern
+        self.status_pattern = state.statusword_pattern
         self._state_since_us = at_us
         self._log.append(transition)
         self._quick_stop_ramp_done = False
