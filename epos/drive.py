@@ -1640,7 +1640,8 @@ class EposDrive:
         # cyclic host's every RxPDO), which is read on its own.
         current = self._read_current_set_value()
         if current != self._tick_current_raw:
-            self._current_set_value_a = ma_to_a(int(current))
+            # ma_to_a(int(current)) inline (its divisor is _MA_PER_A's 1000): a cyclic host writes 0x2030 every cycle.
+            self._current_set_value_a = (current if type(current) is int else int(current)) / _MA_PER_A
             self._tick_current_raw = current
         raw = self._read_tick_values()
         if raw != self._tick_raw:

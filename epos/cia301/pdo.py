@@ -639,8 +639,14 @@ class PdoService:
             if self._getters_revision != self._store.readers_revision:
                 self._bind_getters()
             # Sampled and sent one after the other (what `_transmit` does without an event), in number order.
-            for send in self._sync_tx:
-                frames.append(send(now_us))
+            senders = self._sync_tx
+            if len(senders) == 2:  # a host's usual two
+                first, second = senders
+                frames.append(first(now_us))
+                frames.append(second(now_us))
+            else:
+                for send in senders:
+                    frames.append(send(now_us))
         return frames
 
     def advance(self, now_us: int, operational: bool) -> list[CanFrame]:

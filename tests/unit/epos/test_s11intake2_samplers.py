@@ -18,6 +18,7 @@ import random
 
 import pytest
 
+from canopen_dict.units import ma_to_a
 from epos import EposDrive
 from epos.cia301.nmt import NmtState
 from epos.cia402.modes import OperationMode
@@ -150,6 +151,20 @@ def test_current_actual_refuses_what_int16_ma_refuses(current_a: float) -> None:
         drive._current_actual_ma()
 
 
+# -- the current set value the tick uses -------------------------------------------------------------------------
+
+
+def test_tick_current_set_value_is_ma_to_a_of_0x2030() -> None:
+    drive = EposDrive(1)
+    store = drive.store
+    rng = random.Random(5)
+    for value in [*range(-32768, 32768, 13), -32768, 32767, 0, 1, -1, *(rng.randint(-32768, 32767) for _ in range(2000))]:
+        store.set(0x2030, 0, value)
+        drive._refresh_tick_parameters(store.revision)
+        expected = ma_to_a(int(value))
+        assert drive._current_set_value_a.hex() == expected.hex(), value
+
+
 # -- the synchronous TPDO senders ---------------------------------------------------------------------------------
 
 # The rehab host's two mappings (statusword + position, velocity + current), one, three and four objects, and two
@@ -164,17 +179,22 @@ TX_MAPPINGS = (
 )
 
 
-def _two_tpdos(words: tuple[int, ...]) -> tuple[EposDrive, int]:
-    """Node 1 booted, TxPDO 1 on ``words`` and TxPDO 2 on the rehab host's second mapping (both synchronous),
-    NMT Operational."""
+def _sync_tpdos(words: tuple[int, ...], count: int = 2) -> tuple[EposDrive, int]:
+    """Node 1 booted, TxPDO 1 on ``words``, TxPDO 2 on the rehab host's second mapping and, with ``count`` 3, TxPDO 3
+    on ``words`` too (all synchronous), NMT Operational."""
     drive = EposDrive(1)
     drive.advance(0)
     store = drive.store
     store.sdo_write(0x1800, 2, b"\x01")
     _map(drive, 0x1A00, words)
-    store.sdo_write(0x1801, 1, (0x281).to_bytes(4, "little"))
-    store.sdo_write(0x1801, 2, b"\x01")
-    _map(drive, 0x1A01, (0x606C0020, 0x60780010))
+    if count >= 2:
+        store.sdo_write(0x1801, 1, (0x281).to_bytes(4, "little"))
+        store.sdo_write(0x1801, 2, b"\x01")
+        _map(drive, 0x1A01, (0x606C0020, 0x60780010))
+    if count >= 3:
+        store.sdo_write(0x1802, 1, (0x381).to_bytes(4, "little"))
+        store.sdo_write(0x1802, 2, b"\x01")
+        _map(drive, 0x1A02, words)
     drive.receive(CanFrame(0x000, bytes([0x01, 1]), timestamp_us=100))
     drive.advance(100)
     assert drive.nmt.state is NmtState.OPERATIONAL
@@ -190,12 +210,13 @@ def _general(drive: EposDrive, now_us: int) -> list[CanFrame]:
     return [pdo._transmit(tpdo, pdo._sample(tpdo), now_us, event=False) for tpdo in pdo._sync_tpdos]
 
 
+@pytest.mark.parametrize("count", [1, 2, 3])
 @pytest.mark.parametrize("words", TX_MAPPINGS)
-def test_sync_senders_send_what_the_general_sampling_sends(words: tuple[int, ...]) -> None:
-    drive, t = _two_tpdos(words)
+def test_sync_senders_send_what_the_general_sampling_sends(words: tuple[int, ...], count: int) -> None:
+    drive, t = _sync_tpdos(words, count)
     store = drive.store
     pdo = drive.pdo
-    assert len(pdo._sync_tpdos) == 2
+    assert len(pdo._sync_tpdos) == count
     rng = random.Random(len(words))
     for k in range(200):
         now = t + 1000 * k
@@ -212,7 +233,7 @@ def test_sync_senders_send_what_the_general_sampling_sends(words: tuple[int, ...
         assert [_fields(f) for f in sent] == [_fields(f) for f in expected]
         assert sent == expected and [hash(f) for f in sent] == [hash(f) for f in expected]
         assert kept == [tpdo.last_data for tpdo in pdo._sync_tpdos]
-        assert [f.can_id for f in sent] == [0x181, 0x281]
+        assert [f.can_id for f in sent] == [0x181, 0x281, 0x381][:count]
 
 
 @pytest.mark.parametrize("value", [1 << 40, -(1 << 40), 1.5])
