@@ -163,6 +163,12 @@ class DeviceStateMachine:
         Duration of the Measure Init state, in microseconds, >= 0.
         EPOS2-UNCONFIRMED: the real duration is not documented; 1000 us is a guess.
 
+    Attributes
+    ----------
+    status_pattern : int
+        The current state's statusword bits (``state.statusword_pattern``, a plain int; one value per state), what
+        `statusword` composes the rest onto. Read-only: the machine keeps it with its state.
+
     Raises
     ------
     ConfigError
