@@ -619,6 +619,41 @@ class Scheduler:
                 return False
         return True
 
+    def deliver_if_latched(self, frame: CanFrame) -> bool:
+        """``latched_only(frame)``, then, if true, ``deliver_now(frame)`` for a frame stamped before ``now_us`` or
+        ``inject(frame)`` for the others, in one call: what a host inside a look-ahead window does with each frame it
+        sends (:meth:`hil.host.lockstep.LockstepNetwork.look_ahead`), the same steps and errors as the calls.
+
+        Returns
+        -------
+        bool
+            Whether the frame was delivered or queued; False (some drive would do more with it than latch it, or a
+            drive cannot say): neither, nothing changed but :meth:`latched_only`'s memo.
+        """
+        memo = self._latch_memo
+        answer = None
+        if memo is not None and memo[0] == self._ticks:  # latched_only's answer kept for this tick count, if any
+            answer = memo[2].get((frame.can_id, len(frame.data), frame.rtr, frame.extended, frame.error))
+        if answer is None:
+            answer = self.latched_only(frame)
+            if not answer:
+                return False
+        elif not answer:
+            return False
+        if frame.timestamp_us >= self._now_us:
+            self._inbox.append((frame, HOST))  # inject(frame)
+            return True
+        if self.medium is not None:
+            self.deliver_now(frame)  # (its error)
+        # deliver_now(frame), its checks passed
+        self._queued += 1
+        self._frames_in += 1
+        if self.monitor is not None:
+            self.monitor(frame)
+        for receive in self._receivers:
+            receive(frame)
+        return True
+
     def deliver_now(self, frame: CanFrame) -> None:
         """Hand a frame from outside to every drive at once, stamped as it is (ideal medium).
 

@@ -41,7 +41,8 @@ laws of :mod:`hil.host.control_laws`) is given the joint state as the loop's flo
 which gives the bits and the state of its ``update`` or declines (None) and then ``update`` runs on arrays. The
 record keeps each cycle as three flat tuples and converts them a block of cycles at a time. canopen's own work
 stays what it is on a real bus: SYNC, ``PdoMap.on_message`` for every
-TxPDO, ``PdoMap.transmit`` for every RxPDO.
+TxPDO, ``PdoMap.transmit``'s frame for every RxPDO (its one line, the network's ``send_message``, written out while
+the map's type has canopen's own).
 
 The real-bus path is deliberately simple: the host produces the SYNC itself from a sleeping loop, so the
 period jitters with the operating system's scheduling (docs/host.md: for a steady period, let a separate
@@ -61,7 +62,7 @@ import time
 from collections.abc import Callable, Sequence
 from math import floor, isfinite
 from dataclasses import dataclass, fields
-from typing import Any, NamedTuple
+from typing import Any, Final, NamedTuple
 
 import canopen
 import numpy as np
@@ -511,13 +512,21 @@ def _transmission_map(transmission: Any) -> _TransmissionMap | None:
     return None
 
 
+#: canopen's own ``PdoMap.transmit`` and ``PdoMap.update``: :meth:`_DrivePdos.send` does their work itself for a map
+#: whose type has them (``transmit``: ``self.pdo_node.network.send_message(self.cob_id, self.data)``; ``update``:
+#: nothing while the map has no periodic task), and calls them otherwise.
+_PDO_TRANSMIT: Final = canopen.pdo.base.PdoMap.transmit
+_PDO_UPDATE: Final = canopen.pdo.base.PdoMap.update
+
+
 class _DrivePdos:
     """One drive's canopen PDO maps as the loop uses them, through :class:`hil.host.epos2.PdoValues`.
 
     :meth:`read` gives the statusword, position, velocity and current actual values of the last TxPDOs
     received (0 for an object the layout does not map), decoding each frame once; :meth:`send` writes the
     controlword 0x000F and a current set value into the RxPDO maps and transmits them with canopen's
-    ``PdoMap.transmit``, in PDO number order.
+    ``PdoMap.transmit``, in PDO number order (on the inline path its one line written out, ``send_message`` of the
+    map's network with its COB-ID and data, while the map's type has canopen's own).
     """
 
     def __init__(
@@ -592,9 +601,13 @@ class _DrivePdos:
                 except (struct.error, TypeError):  # refused before writing (writer): the writer's fallback
                     self._write_both((CONTROLWORD_ENABLE, current_ma))  # type: ignore[misc]
                 else:
-                    pdo_map.update()
+                    if pdo_map._task is not None or type(pdo_map).update is not _PDO_UPDATE:
+                        pdo_map.update()  # (canopen's update does nothing without a periodic task)
                 for rx_map in self._rx_maps:
-                    rx_map.transmit()
+                    if type(rx_map).transmit is _PDO_TRANSMIT:  # canopen's transmit, its one line written out
+                        rx_map.pdo_node.network.send_message(rx_map.cob_id, rx_map.data)
+                    else:
+                        rx_map.transmit()
                 return
         if self._write_both is not None:  # one RxPDO holds both (the standard layouts)
             self._write_both((CONTROLWORD_ENABLE, current_ma))

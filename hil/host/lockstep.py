@@ -248,8 +248,24 @@ class LockstepNetwork(canopen.Network):
         window = self._window_until_us
         now_us = scheduler.now_us if window is None else self._host_us
         frame = new_frame(int(can_id), bytes(data), bool(remote), False, None, now_us, False)
-        if window is not None and not scheduler.latched_only(frame):
-            self._broken_promise(frame)
+        if window is not None:
+            deferred = self._deferred
+            if deferred is not None and not self.taps and scheduler.monitor is None:
+                # A deferred send inside the window (a cyclic host's RxPDOs): the steps below with one call to the
+                # scheduler (deliver_if_latched: latched_only, then deliver_now or inject), the frame put in sent
+                # after its delivery, where below it goes in before: nothing the delivery calls sees sent (no taps,
+                # no monitor; the drives' receive), so that it comes to the same.
+                if not scheduler.deliver_if_latched(frame):
+                    self._broken_promise(frame)
+                sent = self.sent
+                sent.append(frame)
+                if len(sent) > self._log_capacity:
+                    self.sent_dropped += self._trim(sent)
+                self._ahead_until_us = None
+                deferred.append(frame)
+                return
+            if not scheduler.latched_only(frame):
+                self._broken_promise(frame)
         sent = self.sent
         sent.append(frame)
         if len(sent) > self._log_capacity:
