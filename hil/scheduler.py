@@ -861,11 +861,9 @@ class Scheduler:
                 monitor(frame)
             if sink is not None:
                 sink(frame)
-        self._echo = produced
-        echo = self._echo
-        self._echo = []
+        self._echo = []  # (_send's echo, handed out at once: produced)
         others = self._others
-        for sender, frame in echo:  # (stamped with the first tick: they only count or latch them, at any stamp)
+        for sender, frame in produced:  # (stamped with the first tick: they only count or latch them, at any stamp)
             for receive in others[sender]:
                 receive(frame)
 

@@ -1091,14 +1091,20 @@ class CyclicController:
         t_s = k * self.period_us / 1_000_000  # correctly rounded: k T in seconds
         # 1. SYNC: the drives apply the last set-points and sample their actual values.
         received, expected = self._received, self._expected
+        # Lockstep, when the next cycle follows at once (run): the next period's start, for steps 1 and 5 (the pacer's
+        # start is set by begin_cycle above and cleared only by start()).
+        pacer = self._pacer
+        next_us = None
+        if ahead and isinstance(pacer, _Lockstep) and pacer.start_us is not None:
+            next_us = pacer.start_us + (k + 1) * self.period_us
         if self.lockstep:
             before = received.copy()
-            if ahead and isinstance(self._pacer, _Lockstep) and self._pacer.start_us is not None:
+            if next_us is not None:
                 # Until the next period only the RxPDOs of step 5, which the drives only latch: the simulation may
                 # run on to it in the SYNC's run (LockstepNetwork.look_ahead), the host's times as without.
                 look_ahead = getattr(self.network, "look_ahead", None)
                 if look_ahead is not None:
-                    look_ahead(self._pacer.start_us + (k + 1) * self.period_us)
+                    look_ahead(next_us)
             self.network.sync.transmit()  # the TxPDOs have arrived when it returns, or not at all
             missing = sum(map(operator.le, expected(received), expected(before)))
         else:
@@ -1190,9 +1196,6 @@ class CyclicController:
         # 5. RxPDOs: applied at the next SYNC; queued together, as a CAN controller takes them. Lockstep, when the
         # next cycle follows at once (run), the simulation runs on to its start in the same run (one stretch of
         # quiet ticks): the same ticks as running there at the next cycle's start.
-        next_us = None
-        if ahead and isinstance(self._pacer, _Lockstep) and self._pacer.start_us is not None:
-            next_us = self._pacer.start_us + (k + 1) * self.period_us
         deferred = self._deferred  # (_batch(next_us) written out)
         with contextlib.nullcontext() if deferred is None else deferred() if next_us is None else deferred(next_us):
             for drive, ma in zip(self._pdos, setpoint):
