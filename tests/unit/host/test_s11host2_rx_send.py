@@ -252,3 +252,26 @@ def test_a_deferred_block_without_a_time_inside_the_window_runs_as_the_general_p
             )
         )
     assert outcomes[0] == outcomes[1]
+
+
+def test_the_cycles_deferred_block_runs_on_to_the_next_period_the_look_ahead_promised() -> None:
+    controller, _, _ = _platform(False)
+    network = controller.network
+    promised: list[int] = []
+    deferred_until: list[int | None] = []
+    look_ahead, deferred = network.look_ahead, network.deferred
+
+    def counted_look_ahead(until_us: int) -> None:
+        promised.append(until_us)
+        look_ahead(until_us)
+
+    def counted_deferred(until_us: int | None = None) -> Any:
+        deferred_until.append(until_us)
+        return deferred(until_us)
+
+    network.look_ahead = counted_look_ahead  # type: ignore[method-assign]
+    controller._deferred = counted_deferred
+    start = network.now_us
+    controller.run(cycles=6)
+    assert promised == [start + 1000 * k for k in range(1, 6)]  # every cycle but the last (nothing follows it)
+    assert deferred_until == [*promised, None]
