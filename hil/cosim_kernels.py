@@ -52,7 +52,10 @@ def loop_kernel(fn: _F) -> _F:
     if not JIT_ENABLED:
         return fn
     import numba
+    from numba.core.options import DefaultOptions
 
+    if not hasattr(DefaultOptions, "_nrt"):  # a private option: a numba without it compiles the loop as any kernel
+        return numba.njit(cache=True)(fn)  # type: ignore[no-any-return]
     return numba.njit(cache=True, _nrt=False)(fn)  # type: ignore[no-any-return]
 
 

@@ -85,3 +85,17 @@ def test_a_division_by_zero_in_a_compiled_loop_raises_as_in_python() -> None:
     scratch, rec = np.zeros_like(drv), np.zeros((5, ck.RECORD_WIDTH))
     with pytest.raises(ZeroDivisionError):
         ck.rehab_quiet_ticks(prm, cpl, maps, state, drv, scratch, rec, 5, False, 1e-4, 1e-4)
+
+
+@needs_jit
+def test_a_numba_without_the_private_option_compiles_the_loop_as_any_kernel(monkeypatch: pytest.MonkeyPatch) -> None:
+    from numba.core.options import DefaultOptions
+
+    def loop(x: float) -> float:
+        return x + 1.0
+
+    assert ck.loop_kernel(loop).targetoptions.get("_nrt") is False
+    monkeypatch.delattr(DefaultOptions, "_nrt")
+    plain = ck.loop_kernel(loop)
+    assert "_nrt" not in plain.targetoptions
+    assert plain.py_func is loop
