@@ -337,6 +337,7 @@ class EposDrive:
         self.node_id = node_id
         self.config = config or DriveConfig()
         self.store = ObjectStore(load_dictionary(node_id))
+        self.store.watch(_TICK_KEYS[1:])  # `_refresh_tick_parameters`
         self.storage: ParameterStorage = storage if storage is not None else MemoryStorage()
 
         # Physics: motor with its free shaft, power stage, encoder, measurements.
@@ -431,6 +432,9 @@ class EposDrive:
         self._tick_revision = -1
         self._read_current_set_value = self.store.stored_getter(*_TICK_KEYS[0])
         self._read_tick_values = self.store.stored_reader(_TICK_KEYS[1:])
+        # The others change seldom: the store counts their changes apart (``watched_revision``, watched from the
+        # store's making, before any writer of theirs), and they are re-read only when that has moved.
+        self._tick_watched_revision = -1
         # What they were derived from last (0x2030, then the others).
         self._tick_current_raw: int | bytes | None = None
         self._tick_raw: tuple[int | bytes, ...] | None = None
@@ -1700,21 +1704,25 @@ class EposDrive:
     def _refresh_tick_parameters(self, revision: int) -> None:
         """Re-read the stored values the 10 kHz tick uses (after any change of the store, ``store.revision``)."""
         # The values derive from these alone: most changes of the store are elsewhere, or of 0x2030 only (a
-        # cyclic host's every RxPDO), which is read on its own.
+        # cyclic host's every RxPDO), which is read on its own; the other five only when the store's count of
+        # their changes (``watched_revision``, `ObjectStore.watch`) has moved.
         current = self._read_current_set_value()
         if current != self._tick_current_raw:
             # ma_to_a(int(current)) inline (its divisor is _MA_PER_A's 1000): a cyclic host writes 0x2030 every cycle.
             self._current_set_value_a = (current if type(current) is int else int(current)) / _MA_PER_A
             self._tick_current_raw = current
-        raw = self._read_tick_values()
-        if raw != self._tick_raw:
-            mode, sync, peak, continuous, thermal = raw
-            self._mode_value = int(mode)
-            self._sync_can_id = int(sync) & 0x7FF
-            self._peak_current_a = ma_to_a(int(peak))
-            self._continuous_current_a = ma_to_a(int(continuous))
-            self._thermal_time_constant_s = hundred_ms_to_s(int(thermal))
-            self._tick_raw = raw
+        watched = self.store.watched_revision
+        if watched != self._tick_watched_revision:
+            raw = self._read_tick_values()
+            if raw != self._tick_raw:
+                mode, sync, peak, continuous, thermal = raw
+                self._mode_value = int(mode)
+                self._sync_can_id = int(sync) & 0x7FF
+                self._peak_current_a = ma_to_a(int(peak))
+                self._continuous_current_a = ma_to_a(int(continuous))
+                self._thermal_time_constant_s = hundred_ms_to_s(int(thermal))
+                self._tick_raw = raw
+            self._tick_watched_revision = watched
         self._tick_revision = revision
 
     def _current_demand(self, state: State402) -> tuple[float, bool]:

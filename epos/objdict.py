@@ -67,6 +67,12 @@ class ObjectStore:
         self.revision = 0
         #: Counts :meth:`add_reader` calls: a function from :meth:`value_getter` holds until this moves.
         self.readers_revision = 0
+        #: Counts the changes of the entries given to :meth:`watch` (and every load or reset to defaults): a user
+        #: that caches what it derives from those entries alone recomputes only when this has moved, while
+        #: ``revision`` moves with every write (a cyclic host's RxPDO writes, say, to other entries).
+        self.watched_revision = 0
+        self._watched: set[tuple[int, int]] = set()
+        self._writer_keys: set[tuple[int, int]] = set()  # the entries a checked_writer or pdo_fields_writer writes
         self._limits: dict[tuple[int, int], tuple[int, int]] = {}  # (min, max) of the entries written or given a writer
         self.reset_to_defaults()
 
@@ -85,6 +91,21 @@ class ObjectStore:
     def add_listener(self, index: int, listener: Listener) -> None:
         """Call ``listener(subindex, value)`` after a write to ``index`` was stored."""
         self._listeners.setdefault(index, []).append(listener)
+
+    def watch(self, keys: Iterable[tuple[int, int]]) -> None:
+        """Count the changes of the entries ``keys`` in ``watched_revision`` (as ``revision`` counts all).
+
+        Call it before any :meth:`checked_writer` or :meth:`pdo_fields_writer` for one of them is made (those decide
+        once whether they write a watched entry): :class:`RuntimeError` otherwise.
+        """
+        keys = list(keys)
+        for index, subindex in keys:
+            self.spec.entry(index, subindex)  # KeyError for a typo, at construction time
+        late = self._writer_keys.intersection(keys)
+        if late:
+            raise RuntimeError(f"watch: writers already made for {sorted(late)}")
+        self._watched.update(keys)
+        self.watched_revision += 1
 
     def has_reader(self, index: int, subindex: int) -> bool:
         """Whether the entry's value comes from a reader (a live value) rather than the store."""
@@ -130,8 +151,11 @@ class ObjectStore:
     def set(self, index: int, subindex: int, value: Value) -> None:
         """Store a value without checks or listeners (the drive updating its own objects)."""
         assert (index, subindex) in self._values, f"0x{index:04X}:{subindex:02X} not in dictionary"
-        self._values[(index, subindex)] = value
+        key = (index, subindex)
+        self._values[key] = value
         self.revision += 1
+        if key in self._watched:
+            self.watched_revision += 1
 
     def stored(self, index: int, subindex: int = 0) -> Value:
         """The stored value, ignoring any reader."""
@@ -196,6 +220,8 @@ class ObjectStore:
                 validator(subindex, value)
         self._values[key] = value
         self.revision += 1
+        if key in self._watched:
+            self.watched_revision += 1
         listeners = self._listeners.get(index)
         if listeners:
             for listener in listeners:
@@ -218,6 +244,8 @@ class ObjectStore:
         values = self._values
         validators_of = self._validators.get
         listeners_of = self._listeners.get
+        self._writer_keys.add(key)
+        watched = key in self._watched
 
         def write(value: Value) -> None:
             if isinstance(value, int):
@@ -231,6 +259,8 @@ class ObjectStore:
                     validator(subindex, value)
             values[key] = value
             self.revision += 1
+            if watched:
+                self.watched_revision += 1
             listeners = listeners_of(index)
             if listeners:
                 for listener in listeners:
@@ -255,14 +285,15 @@ class ObjectStore:
             limits = self._limits.get(key)
             if limits is None:
                 limits = self._limits[key] = (entry.min_value, entry.max_value)
-            fields.append((entry.index, entry.subindex, key, *limits))
+            self._writer_keys.add(key)
+            fields.append((entry.index, entry.subindex, key, *limits, key in self._watched))
         values = self._values
         validators_of = self._validators.get
         listeners_of = self._listeners.get
         store = self
 
         def write_fields(field_values: Sequence[int]) -> None:
-            for (index, subindex, key, low, high), value in zip(fields, field_values):
+            for (index, subindex, key, low, high, watched), value in zip(fields, field_values):
                 if low <= value <= high:
                     try:
                         validators = validators_of(index)
@@ -271,6 +302,8 @@ class ObjectStore:
                                 validator(subindex, value)
                         values[key] = value
                         store.revision += 1
+                        if watched:
+                            store.watched_revision += 1
                         listeners = listeners_of(index)
                         if listeners:
                             for listener in listeners:
@@ -280,7 +313,7 @@ class ObjectStore:
 
         if len(fields) != 2:
             return write_fields
-        (index_a, sub_a, key_a, low_a, high_a), (index_b, sub_b, key_b, low_b, high_b) = fields
+        (index_a, sub_a, key_a, low_a, high_a, watched_a), (index_b, sub_b, key_b, low_b, high_b, watched_b) = fields
 
         def write_two(field_values: Sequence[int]) -> None:
             a, b = field_values
@@ -292,6 +325,8 @@ class ObjectStore:
                             validator(sub_a, a)
                     values[key_a] = a
                     store.revision += 1
+                    if watched_a:
+                        store.watched_revision += 1
                     listeners = listeners_of(index_a)
                     if listeners:
                         for listener in listeners:
@@ -306,6 +341,8 @@ class ObjectStore:
                             validator(sub_b, b)
                     values[key_b] = b
                     store.revision += 1
+                    if watched_b:
+                        store.watched_revision += 1
                     listeners = listeners_of(index_b)
                     if listeners:
                         for listener in listeners:
@@ -336,6 +373,7 @@ class ObjectStore:
             if wanted is None or entry.index in wanted:
                 self._values[(entry.index, entry.subindex)] = entry.default
         self.revision += 1
+        self.watched_revision += 1
 
     def snapshot(self, indices: Iterable[int]) -> dict[tuple[int, int], Value]:
         """Stored values of the given objects (for store parameters)."""
@@ -354,6 +392,7 @@ class ObjectStore:
                 continue
             self._values[(index, subindex)] = value
         self.revision += 1
+        self.watched_revision += 1
 
     def data_type(self, index: int, subindex: int = 0) -> DataType:
         return self.spec.entry(index, subindex).data_type
