@@ -708,9 +708,15 @@ class EposDrive:
 
     def _on_controlword(self, _sub: int, value: int | bytes) -> None:
         """0x6040 written: the state machine latches it, then the modes see it (one listener, in this order)."""
-        controlword = value if type(value) is int else int(value)  # an RxPDO's field is an int already
         sm = self.state_machine
-        sm.write_controlword(controlword)
+        if type(value) is int and value == sm._controlword:
+            # sm.write_controlword(value) on the value written last (a cyclic host's every write), its repeated-value
+            # branch written out: no edge of bit 7, still a command to act on.
+            controlword = value
+            sm._command_pending = True
+        else:
+            controlword = value if type(value) is int else int(value)  # an RxPDO's field is an int already
+            sm.write_controlword(controlword)
         # The modes latch the edges of bit 4 between writes (profile position takes bits 5 and 6 with its edge): a
         # write that leaves bit 4 as each of them saw it last changes nothing in them (a cyclic host's every write).
         bit4 = (controlword & 0x0010) != 0
