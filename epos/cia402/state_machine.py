@@ -258,6 +258,7 @@ class DeviceStateMachine:
         """
         if type(value) is int and value == self._controlword:
             # The value written last, again (a cyclic host's every write): no edge of bit 7, still a command to act on.
+            # (EposDrive's 0x6040 listener writes this branch out: keep the two alike.)
             self._controlword = value
             self._command_pending = True
             return
