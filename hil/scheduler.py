@@ -630,28 +630,12 @@ class Scheduler:
             Whether the frame was delivered or queued; False (some drive would do more with it than latch it, or a
             drive cannot say): neither, nothing changed but :meth:`latched_only`'s memo.
         """
-        memo = self._latch_memo
-        answer = None
-        if memo is not None and memo[0] == self._ticks:  # latched_only's answer kept for this tick count, if any
-            answer = memo[2].get((frame.can_id, len(frame.data), frame.rtr, frame.extended, frame.error))
-        if answer is None:
-            answer = self.latched_only(frame)
-            if not answer:
-                return False
-        elif not answer:
+        if not self.latched_only(frame):
             return False
         if frame.timestamp_us >= self._now_us:
-            self._inbox.append((frame, HOST))  # inject(frame)
-            return True
-        if self.medium is not None:
-            self.deliver_now(frame)  # (its error)
-        # deliver_now(frame), its checks passed
-        self._queued += 1
-        self._frames_in += 1
-        if self.monitor is not None:
-            self.monitor(frame)
-        for receive in self._receivers:
-            receive(frame)
+            self.inject(frame)
+        else:
+            self.deliver_now(frame)
         return True
 
     def deliver_now(self, frame: CanFrame) -> None:
@@ -844,26 +828,11 @@ class Scheduler:
         drives, which only count or latch them (the stretch's last tick's frames follow as its own step c)."""
         made = group.first_tick_frames
         group.first_tick_frames = []
-        # _send_made(made, t_us) and its _send written out (past_made is for the ideal medium only): the same steps.
-        if not self._made_in_order:
-            made = sorted(made, key=_first)
-        index_of = self._index_of
-        produced = [
-            (index_of[node_id], frame if frame.timestamp_us == t_us else restamped(frame, t_us))
-            for node_id, frame in made
-        ]
-        sink = self.sink
-        monitor = self.monitor
-        for _, frame in produced:
-            self._frames_out += 1
-            self._queued += 1
-            if monitor is not None:
-                monitor(frame)
-            if sink is not None:
-                sink(frame)
-        self._echo = []  # (_send's echo, handed out at once: produced)
+        self._send_made(made, t_us)
+        echo = self._echo
+        self._echo = []
         others = self._others
-        for sender, frame in produced:  # (stamped with the first tick: they only count or latch them, at any stamp)
+        for sender, frame in echo:  # (stamped with the first tick: they only count or latch them, at any stamp)
             for receive in others[sender]:
                 receive(frame)
 

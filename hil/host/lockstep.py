@@ -504,32 +504,11 @@ class LockstepNetwork(canopen.Network):
 
     def _deliver(self, frame: CanFrame) -> None:
         """The scheduler's sink: a drive's frame to the host (:meth:`_hand_over`), or, inside a look-ahead window,
-        held if it was made at or after the host's time.
-
-        :meth:`_hand_over` written out for the ideal medium while ``notify`` is canopen's own (the six TxPDOs of a
-        cyclic host's SYNC come here): the same steps in the same order."""
+        held if it was made at or after the host's time."""
         if self._window_until_us is not None and frame.timestamp_us >= self._host_us:
             self._held.append(frame)  # made after the host's time: handed over when the host has passed it
             return
-        if self._timed or not self._notify_inline:
-            self._hand_over(frame)
-            return
-        received = self.received
-        received.append(frame)
-        if len(received) > self._log_capacity:
-            self.received_dropped += self._trim(received)
-        for tap in self.taps:
-            tap(frame)
-        can_id = frame.can_id
-        subscribers = self.subscribers
-        if can_id in subscribers:
-            data = bytearray(frame.data)
-            timestamp = frame.timestamp_us * 1e-6
-            for callback in subscribers[can_id]:
-                callback(can_id, data, timestamp)
-        scanner = self.scanner
-        if type(scanner) is not _NodeScanner or (can_id & 0x7F) not in scanner.nodes:
-            scanner.on_message_received(can_id)  # (canopen's scanner: nothing to do for a node it has found)
+        self._hand_over(frame)
 
     def _hand_over(self, frame: CanFrame) -> None:
         """A drive's frame to the host: :attr:`received`, :attr:`taps` (ideal medium), canopen."""

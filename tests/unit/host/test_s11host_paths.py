@@ -1,15 +1,16 @@
-"""The host side's written-out paths held to the general ones they stand for, to the bit.
+"""The host side's delivery paths held to the general ones, to the bit.
 
-- ``LockstepNetwork._deliver`` hands a drive's frame over itself (``_hand_over`` written out, for the ideal medium
-  while ``notify`` is canopen's) and skips canopen's node scanner for a node it has found already;
-- ``Scheduler._send_first`` sends the first tick's frames of a stretch past a SYNC's tick itself (``_send_made``
-  and ``_send`` written out);
+- ``LockstepNetwork._hand_over`` (``Network.notify`` written out while it is canopen's) skips canopen's node scanner
+  for a node it has found already; ``_deliver`` holds a frame inside a look-ahead window, else hands it over;
+- ``Scheduler._send_first`` sends the first tick's frames of a stretch past a SYNC's tick through ``_send_made``
+  and hands them to the other drives at once;
 - ``LockstepNetwork.look_ahead``, ``deferred`` and ``_Deferral.__enter__`` check and queue without their helpers'
   calls on the usual arguments.
 
-The general path: a network whose ``_deliver`` calls ``_hand_over`` and a scheduler whose ``_send_first`` calls
-``_send_made``, as before. The runs must record the same: the controller's record, the co-simulation's history, the
-frames sent, received and tapped, canopen's maps, callbacks and scanner, the drives' counts of ignored frames.
+The general path, written here: a network whose ``_deliver`` calls ``_hand_over`` and a scheduler whose
+``_send_first`` calls ``_send_made`` (the library's own now; a delivery written out again for speed must keep to
+them). The runs must record the same: the controller's record, the co-simulation's history, the frames sent,
+received and tapped, canopen's maps, callbacks and scanner, the drives' counts of ignored frames.
 """
 
 from __future__ import annotations
